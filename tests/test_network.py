@@ -1,0 +1,357 @@
+"""jaxneat.network against an independent plain-Python evaluator, finite differences and compile counts."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxneat.activations import ACTIVATION_NAMES
+from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
+from jaxneat.network import (
+    bucket,
+    compile_networks,
+    forward,
+    forward_population,
+    population_loss,
+    with_parameters,
+    write_back,
+)
+
+
+def _logistic(v):
+    return 1.0 / (1.0 + math.exp(-v)) if v >= 0 else math.exp(v) / (1.0 + math.exp(v))
+
+
+REFERENCE_ACTIVATIONS = {
+    "steep_sigmoid": lambda v: _logistic(4.9 * v),
+    "sigmoid": _logistic,
+    "tanh": math.tanh,
+    "relu": lambda v: max(v, 0.0),
+    "identity": lambda v: v,
+    "sin": math.sin,
+    "gauss": lambda v: math.exp(-v * v),
+    "clamped": lambda v: min(max(v, -1.0), 1.0),
+    "abs": abs,
+}
+SMOOTH = [ACTIVATION_NAMES.index(n) for n in ("steep_sigmoid", "sigmoid", "tanh", "identity", "sin", "gauss")]
+
+
+def random_population(rng, size, n_in, n_out, bias, node_capacity, conn_capacity, max_hidden, activations=None,
+                      density=0.35):
+    """Random valid feed-forward genomes in the padded layout, with disabled and invalid junk slots.
+
+    Hidden node ids are random and large, connections are placed in a random order of a random topological
+    order of the non-input nodes (so outputs may feed hidden nodes), disabled connections may point backwards,
+    and empty connection slots hold garbage that must be ignored.
+    """
+    activations = list(range(len(ACTIVATION_NAMES))) if activations is None else activations
+    n_src = n_in + int(bias)
+    n_fixed = n_src + n_out
+    pop = Population.empty(size, node_capacity, conn_capacity)
+    for p in range(size):
+        n_hidden = int(rng.integers(0, max_hidden + 1))
+        hidden_ids = n_fixed + rng.choice(10_000, n_hidden, replace=False)
+        ids = np.r_[np.arange(n_fixed), hidden_ids]
+        kinds = [NODE_INPUT] * n_in + [NODE_BIAS] * int(bias) + [NODE_OUTPUT] * n_out + [NODE_HIDDEN] * n_hidden
+        n = len(ids)
+        pop.node_id[p, :n] = ids
+        pop.node_kind[p, :n] = kinds
+        pop.node_valid[p, :n] = True
+        pop.node_activation[p, :n] = rng.choice(activations, n)
+        pop.node_bias[p, :n] = rng.normal(size=n)
+        pop.node_response[p, :n] = rng.uniform(0.5, 1.5, size=n)
+        pop.node_bias[p, n:] = rng.normal(size=node_capacity - n)  # junk in empty slots
+        order = rng.permutation(ids[n_src:])  # topological order of the non-input nodes
+        pairs = []
+        for j, target in enumerate(order):
+            for source in np.r_[ids[:n_src], order[:j]]:
+                if rng.random() < density:
+                    pairs.append((int(source), int(target), True))
+        for source, target, _ in list(pairs):
+            if source >= n_src and rng.random() < 0.3:  # a disabled backward connection
+                pairs.append((target, source, False))
+        rng.shuffle(pairs)
+        pairs = pairs[:conn_capacity]
+        for c, (source, target, enabled) in enumerate(pairs):
+            pop.conn_in[p, c], pop.conn_out[p, c] = source, target
+            pop.conn_enabled[p, c] = enabled and rng.random() > 0.15
+            pop.conn_valid[p, c] = True
+            pop.conn_innovation[p, c] = c
+        pop.conn_weight[p] = rng.normal(size=conn_capacity)
+        pop.conn_in[p, len(pairs):] = rng.integers(-5, 20_000, conn_capacity - len(pairs))
+        pop.conn_out[p, len(pairs):] = rng.integers(-5, 20_000, conn_capacity - len(pairs))
+        pop.conn_enabled[p, len(pairs):] = rng.random(conn_capacity - len(pairs)) < 0.5
+    return pop
+
+
+def reference_forward(pop, p, x):
+    """Plain-Python evaluation of genome p on one sample x (dicts, recursion, math functions)."""
+    nodes = {}
+    for slot in range(pop.node_capacity):
+        if pop.node_valid[p, slot]:
+            nodes[int(pop.node_id[p, slot])] = slot
+    incoming = {node: [] for node in nodes}
+    for c in range(pop.conn_capacity):
+        if pop.conn_valid[p, c] and pop.conn_enabled[p, c]:
+            incoming[int(pop.conn_out[p, c])].append((int(pop.conn_in[p, c]), float(pop.conn_weight[p, c])))
+    inputs = [i for i, s in nodes.items() if pop.node_kind[p, s] == NODE_INPUT]
+    given = {i: float(x[k]) for k, i in enumerate(sorted(inputs))}
+    given.update({i: 1.0 for i, s in nodes.items() if pop.node_kind[p, s] == NODE_BIAS})
+    memo = {}
+
+    def value(node):
+        if node in given:
+            return given[node]
+        if node not in memo:
+            slot = nodes[node]
+            total = sum(w * value(source) for source, w in incoming[node])
+            pre = float(pop.node_bias[p, slot]) + float(pop.node_response[p, slot]) * total
+            memo[node] = REFERENCE_ACTIVATIONS[ACTIVATION_NAMES[pop.node_activation[p, slot]]](pre)
+        return memo[node]
+
+    outputs = sorted(i for i, s in nodes.items() if pop.node_kind[p, s] == NODE_OUTPUT)
+    return np.array([value(o) for o in outputs])
+
+
+def reference_population(pop, x):
+    return np.array([[reference_forward(pop, p, sample) for sample in x] for p in range(pop.size)])
+
+
+CASES = [  # (seed, inputs, outputs, bias, node capacity, conn capacity, max hidden)
+    (0, 3, 2, True, 16, 64, 8),
+    (1, 2, 1, False, 12, 48, 7),
+    (2, 5, 3, True, 24, 160, 14),
+    (3, 1, 4, False, 10, 40, 0),
+]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_forward_matches_reference_evaluator(case):
+    seed, n_in, n_out, bias, n_cap, c_cap, max_hidden = case
+    rng = np.random.default_rng(seed)
+    pop = random_population(rng, 10, n_in, n_out, bias, n_cap, c_cap, max_hidden)
+    x = rng.normal(size=(7, n_in)).astype(np.float32)
+    nets = compile_networks(pop)
+    got = jax.vmap(forward, in_axes=(0, None))(nets, x)
+    np.testing.assert_allclose(got, reference_population(pop, x), rtol=1e-4, atol=1e-4)
+    one = jax.tree.map(lambda a: a[3], nets)
+    np.testing.assert_allclose(forward(one, x[2]), reference_forward(pop, 3, x[2]), rtol=1e-4, atol=1e-4)
+
+
+def test_population_covers_the_hard_cases():
+    """The random genomes of CASES really contain what the reference test is meant to exercise."""
+    found = dict(hidden_without_input=False, output_without_input=False, output_feeds_hidden=False,
+                 disabled=False, depth_above_3=False)
+    for seed, n_in, n_out, bias, n_cap, c_cap, max_hidden in CASES:
+        pop = random_population(np.random.default_rng(seed), 10, n_in, n_out, bias, n_cap, c_cap, max_hidden)
+        active = pop.conn_valid & pop.conn_enabled
+        found["disabled"] |= bool((pop.conn_valid & ~pop.conn_enabled).any())
+        for p in range(pop.size):
+            kind_of = {int(i): k for i, k, v in zip(pop.node_id[p], pop.node_kind[p], pop.node_valid[p]) if v}
+            targets = set(pop.conn_out[p][active[p]].tolist())
+            for node, kind in kind_of.items():
+                found["hidden_without_input"] |= kind == NODE_HIDDEN and node not in targets
+                found["output_without_input"] |= kind == NODE_OUTPUT and node not in targets
+            found["output_feeds_hidden"] |= any(
+                kind_of[a] == NODE_OUTPUT and kind_of[b] == NODE_HIDDEN
+                for a, b in zip(pop.conn_in[p][active[p]], pop.conn_out[p][active[p]]))
+        found["depth_above_3"] |= compile_networks(pop).level_node.shape[1] >= 2
+    assert all(found.values()), found
+
+
+def test_forward_population_equals_vmapped_forward_and_chunks():
+    rng = np.random.default_rng(5)
+    pop = random_population(rng, 9, 4, 3, True, 20, 100, 10)
+    nets = compile_networks(pop)
+    x = rng.normal(size=(23, 4)).astype(np.float32)
+    expected = jax.vmap(forward, in_axes=(0, None))(nets, x)
+    np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(forward_population(nets, x, chunk_size=5), expected, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(forward_population(nets, x[4]), expected[:, 4], rtol=1e-6, atol=1e-6)
+
+
+def squared_error(prediction, target):
+    return jnp.sum(jnp.square(prediction - target))
+
+
+@pytest.mark.parametrize("chunk_size", [1, 6, 25, 1024])
+def test_population_loss_equals_unchunked_sum(chunk_size):
+    rng = np.random.default_rng(6)
+    pop = random_population(rng, 8, 3, 2, True, 16, 64, 8)
+    nets = compile_networks(pop)
+    x = rng.normal(size=(25, 3)).astype(np.float32)
+    y = rng.normal(size=(25, 2)).astype(np.float32)
+    expected = jnp.sum(jnp.square(forward_population(nets, x) - y), axis=(1, 2))
+    got = population_loss(nets, x, y, squared_error, chunk_size=chunk_size)
+    np.testing.assert_allclose(got, expected, rtol=1e-5)
+
+
+def test_gradients_match_finite_differences_of_the_reference():
+    rng = np.random.default_rng(7)
+    pop = random_population(rng, 4, 3, 2, True, 14, 60, 6, activations=SMOOTH)
+    nets = compile_networks(pop)
+    x = rng.normal(size=(5, 3)).astype(np.float32)
+    y = rng.normal(size=(5, 2)).astype(np.float32)
+
+    def loss(conn_weight, node_bias):
+        return jnp.sum(population_loss(with_parameters(nets, conn_weight, node_bias), x, y, squared_error, 2))
+
+    grad_w, grad_b = jax.grad(loss, argnums=(0, 1))(nets.conn_weight, nets.node_bias)
+
+    def reference_loss(p, population):
+        return sum(float(np.sum((reference_forward(population, p, s) - t) ** 2)) for s, t in zip(x, y))
+
+    active = pop.conn_valid & pop.conn_enabled
+    fed = pop.node_valid & np.isin(pop.node_kind, [NODE_HIDDEN, NODE_OUTPUT])
+    eps = 1e-4
+    for field, grad, relevant in (("conn_weight", grad_w, active), ("node_bias", grad_b, fed)):
+        assert np.all(np.asarray(grad)[~relevant] == 0.0), f"{field}: gradient on slots with no effect"
+        for p, slot in np.argwhere(relevant)[rng.permutation(int(relevant.sum()))[:12]]:
+            shifted = []
+            for sign in (1, -1):
+                moved = dataclasses.replace(pop, **{field: getattr(pop, field).astype(np.float64)})
+                getattr(moved, field)[p, slot] += sign * eps
+                shifted.append(reference_loss(p, moved))
+            numeric = (shifted[0] - shifted[1]) / (2 * eps)
+            np.testing.assert_allclose(grad[p, slot], numeric, rtol=2e-3, atol=2e-4, err_msg=f"{field}[{p},{slot}]")
+
+
+def test_write_back_round_trip():
+    rng = np.random.default_rng(8)
+    pop = random_population(rng, 5, 2, 2, True, 12, 40, 5)
+    nets = compile_networks(pop)
+    new_w = nets.conn_weight + 0.5
+    new_b = nets.node_bias - 0.25
+    updated = write_back(pop, with_parameters(nets, new_w, new_b))
+    active = pop.conn_valid & pop.conn_enabled
+    fed = pop.node_valid & np.isin(pop.node_kind, [NODE_HIDDEN, NODE_OUTPUT])
+    np.testing.assert_array_equal(updated.conn_weight, np.where(active, pop.conn_weight + 0.5, pop.conn_weight))
+    np.testing.assert_array_equal(updated.node_bias, np.where(fed, pop.node_bias - 0.25, pop.node_bias))
+    x = rng.normal(size=(6, 2)).astype(np.float32)
+    np.testing.assert_allclose(forward_population(compile_networks(updated), x),
+                               forward_population(with_parameters(nets, new_w, new_b), x), rtol=1e-6)
+    with pytest.raises(ValueError, match="conn_weight"):
+        with_parameters(nets, new_w[:, :3])
+
+
+def shape_signature(nets):
+    return tuple(leaf.shape for leaf in jax.tree.leaves(nets))
+
+
+def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
+    """Different topologies of the same capacities share compiled code; shapes grow through buckets."""
+    population_loss._clear_cache()
+    traces = []
+
+    @jax.jit
+    def traced_forward(nets, x):
+        traces.append(1)
+        return forward_population(nets, x)
+
+    x = np.ones((4, 3), np.float32)
+    signatures, topologies = [], set()
+    for seed in range(2):
+        nets = None
+        for generation in range(5):
+            rng = np.random.default_rng(1000 * seed + generation)
+            pop = random_population(rng, 6, 3, 2, True, 16, 64, 4)
+            nets = compile_networks(pop, grow_from=nets)
+            signatures.append(shape_signature(nets))
+            topologies.add((pop.conn_in.tobytes(), pop.conn_enabled.tobytes()))
+            traced_forward(nets, x)
+            population_loss(nets, x, np.zeros((4, 2), np.float32), squared_error, chunk_size=2)
+    assert len(topologies) == len(signatures) == 10
+    assert len(set(signatures)) < len(signatures)  # different topologies did share compiled code
+    assert len(traces) == len(set(signatures))
+    assert population_loss._cache_size() == len(set(signatures))
+    for earlier, later in zip(signatures, signatures[1:5]):  # within a run shapes never shrink
+        assert all(a <= b for e, l in zip(earlier, later) for a, b in zip(e, l))
+
+
+def reference_depth(pop, p):
+    """Longest path (in connections) from an input or the bias node to any node of genome p, plus one."""
+    incoming = {}
+    for c in range(pop.conn_capacity):
+        if pop.conn_valid[p, c] and pop.conn_enabled[p, c]:
+            incoming.setdefault(int(pop.conn_out[p, c]), []).append(int(pop.conn_in[p, c]))
+    sources = {int(i) for i, k, v in zip(pop.node_id[p], pop.node_kind[p], pop.node_valid[p])
+               if v and k in (NODE_INPUT, NODE_BIAS)}
+
+    def depth(node):
+        if node in sources:
+            return 0
+        return 1 + max((depth(s) for s in incoming.get(node, [])), default=0)
+
+    return max(depth(int(i)) for i, v in zip(pop.node_id[p], pop.node_valid[p]) if v)
+
+
+def test_device_steps_follow_the_deepest_network_not_the_capacity():
+    rng = np.random.default_rng(9)
+    pop = random_population(rng, 6, 2, 1, True, 64, 256, 6)
+    nets = compile_networks(pop)
+    deepest = max(reference_depth(pop, p) for p in range(pop.size))
+    assert deepest >= 3
+    assert nets.level_node.shape[1] == bucket(deepest - 1)  # scan steps: levels below the first
+    hidden = int((pop.node_valid & (pop.node_kind == NODE_HIDDEN)).sum(1).max())
+    assert nets.node_mask.shape[1] == 1 + bucket(hidden)  # GEMM columns: outputs + bucketed hidden nodes
+
+
+def test_bucket_is_a_small_monotone_round_up():
+    values = [bucket(n) for n in range(200)]
+    assert values[0] == 0
+    assert all(b >= n for n, b in enumerate(values))
+    assert all(b <= max(1.5 * n, n + 1) for n, b in enumerate(values) if n)
+    assert values == sorted(values)
+    assert len(set(values)) < 20
+
+
+def test_cycle_is_reported_with_the_genome_index():
+    pop = random_population(np.random.default_rng(10), 5, 2, 1, True, 10, 30, 3)
+    pop.node_valid[3, 4] = True
+    pop.node_kind[3, 4] = NODE_HIDDEN
+    pop.node_id[3, 4] = 777
+    free = int(pop.conn_valid[3].sum())
+    for c, (a, b) in enumerate([(777, 3), (3, 777), (0, 777)]):
+        pop.conn_in[3, free + c], pop.conn_out[3, free + c] = a, b
+        pop.conn_enabled[3, free + c] = pop.conn_valid[3, free + c] = True
+    with pytest.raises(ValueError, match=r"genome 3: .*cycle"):
+        compile_networks(pop)
+    pop.conn_enabled[3, free + 1] = False  # the same edge disabled: a DAG again
+    compile_networks(pop)
+    pop.conn_in[3, free + 1] = pop.conn_out[3, free + 1] = 777
+    pop.conn_enabled[3, free + 1] = True  # a self-loop
+    with pytest.raises(ValueError, match=r"genome 3: .*cycle"):
+        compile_networks(pop)
+
+
+def test_bad_input_gets_a_clear_error():
+    rng = np.random.default_rng(11)
+    base = random_population(rng, 4, 2, 1, True, 10, 30, 3)
+    nets = compile_networks(base)
+    with pytest.raises(ValueError, match=r"x has shape \(5, 3\)"):
+        forward_population(nets, np.zeros((5, 3), np.float32))
+
+    pop = dataclasses.replace(base, conn_in=base.conn_in.copy())
+    pop.conn_in[2, 0] = 9999
+    with pytest.raises(ValueError, match="genome 2: connection slot 0 .* node id 9999"):
+        compile_networks(pop)
+
+    pop = dataclasses.replace(base, conn_out=base.conn_out.copy())
+    pop.conn_out[1, 0] = 0
+    with pytest.raises(ValueError, match="genome 1: enabled connection slot 0 ends in an input"):
+        compile_networks(pop)
+
+    pop = dataclasses.replace(base, node_activation=base.node_activation.copy())
+    pop.node_activation[:] = ACTIVATION_NAMES.index("tanh")
+    compile_networks(pop, activations=["tanh"])
+    pop.node_activation[0, 3] = ACTIVATION_NAMES.index("sin")
+    with pytest.raises(ValueError, match="genome 0: node slot 3 uses activation 'sin'"):
+        compile_networks(pop, activations=["tanh"])
+
+    pop = dataclasses.replace(base, node_kind=base.node_kind.copy())
+    pop.node_kind[2, 3] = NODE_HIDDEN
+    with pytest.raises(ValueError, match="genome 2: fixed node slots"):
+        compile_networks(pop)
