@@ -19,8 +19,10 @@ device runs only as many steps as the population's deepest network. Device side,
 ``Networks`` keeps the trainable parameters in the genome's own slot order (``conn_weight (P, C)``,
 ``node_bias (P, N)``, ``node_response (P, N)``) next to integer index arrays; the dense matrices are built
 inside the traced function, so gradients with respect to those fields map one to one onto genome slots
-(disabled or empty slots get zero gradient). Swap parameters with :func:`with_parameters` and write them back
-into a population with :func:`write_back`.
+(disabled or empty slots get zero gradient). Swap parameters with :func:`with_parameters`; to write them
+back, put ``np.asarray(nets.conn_weight)`` (and ``node_bias``, ``node_response``) into the population's
+arrays of the same name (``jaxneat.neat.replace_parameters`` does so for chosen genomes of a run): slots
+without effect were never changed by a gradient step, so they keep the population's values.
 
 Every array shape depends only on the population size, the genomes' capacities and bucketed maxima (hidden
 nodes, depth, level width, level fan-in; see :func:`bucket`), so a new generation or seed with the same
@@ -49,7 +51,6 @@ __all__ = [
     "forward_population",
     "population_loss",
     "with_parameters",
-    "write_back",
 ]
 
 
@@ -354,28 +355,6 @@ def with_parameters(nets: Networks, conn_weight=None, node_bias=None, node_respo
             raise ValueError(f"{name} has shape {value.shape}, expected {getattr(nets, name).shape}")
         new[name] = value
     return dataclasses.replace(nets, **new)
-
-
-def write_back(population: Population, nets: Networks) -> Population:
-    """A copy of ``population`` with the parameters of ``nets`` written into the slots they act on.
-
-    Weights of enabled, valid connections and bias/response of valid hidden and output nodes are taken from
-    ``nets``; every other slot keeps the population's value (those slots have no effect and get no gradient).
-    """
-    for name in ("conn_weight", "node_bias", "node_response"):
-        if getattr(nets, name).shape != getattr(population, name).shape:
-            raise ValueError(f"nets.{name} has shape {getattr(nets, name).shape}, the population's "
-                             f"{name} {getattr(population, name).shape}")
-    active = population.conn_valid & population.conn_enabled
-    kind = population.node_kind
-    fed = population.node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
-    return dataclasses.replace(
-        population,
-        conn_weight=np.where(active, np.asarray(nets.conn_weight), population.conn_weight).astype(np.float32),
-        node_bias=np.where(fed, np.asarray(nets.node_bias), population.node_bias).astype(np.float32),
-        node_response=np.where(fed, np.asarray(nets.node_response),
-                               population.node_response).astype(np.float32),
-    )
 
 
 # --------------------------------------------------------------------------------------------------------

@@ -17,7 +17,6 @@ from jaxneat.network import (
     forward_population,
     population_loss,
     with_parameters,
-    write_back,
 )
 
 
@@ -219,22 +218,20 @@ def test_gradients_match_finite_differences_of_the_reference():
             np.testing.assert_allclose(grad[p, slot], numeric, rtol=2e-3, atol=2e-4, err_msg=f"{field}[{p},{slot}]")
 
 
-def test_write_back_round_trip():
+def test_parameters_map_one_to_one_onto_genome_slots():
+    """Parameters swapped into compiled networks act exactly like the same arrays written into the genomes."""
     rng = np.random.default_rng(8)
     pop = random_population(rng, 5, 2, 2, True, 12, 40, 5)
     nets = compile_networks(pop)
-    new_w = nets.conn_weight + 0.5
-    new_b = nets.node_bias - 0.25
-    updated = write_back(pop, with_parameters(nets, new_w, new_b))
-    active = pop.conn_valid & pop.conn_enabled
-    fed = pop.node_valid & np.isin(pop.node_kind, [NODE_HIDDEN, NODE_OUTPUT])
-    np.testing.assert_array_equal(updated.conn_weight, np.where(active, pop.conn_weight + 0.5, pop.conn_weight))
-    np.testing.assert_array_equal(updated.node_bias, np.where(fed, pop.node_bias - 0.25, pop.node_bias))
+    new = dict(conn_weight=rng.normal(size=pop.conn_weight.shape).astype(np.float32),
+               node_bias=rng.normal(size=pop.node_bias.shape).astype(np.float32),
+               node_response=rng.uniform(0.5, 2, size=pop.node_response.shape).astype(np.float32))
+    written = dataclasses.replace(pop, **new)
     x = rng.normal(size=(6, 2)).astype(np.float32)
-    np.testing.assert_allclose(forward_population(compile_networks(updated), x),
-                               forward_population(with_parameters(nets, new_w, new_b), x), rtol=1e-6)
+    np.testing.assert_allclose(forward_population(with_parameters(nets, **new), x),
+                               reference_population(written, x), rtol=1e-4, atol=1e-4)
     with pytest.raises(ValueError, match="conn_weight"):
-        with_parameters(nets, new_w[:, :3])
+        with_parameters(nets, new["conn_weight"][:, :3])
 
 
 def shape_signature(nets):
