@@ -1,19 +1,26 @@
 """Arm state, rigid-body dynamics and time integration (arm_model.md §3, E12-E18).
 
-Horizontal plane, no gravity: M(theta) theta'' + h(theta, theta') = tau, with tau = muscle torques - joint
+Horizontal plane, no gravity: M(theta) theta'' + h(theta, omega) = tau, with tau = muscle torques - joint
 damping + soft joint stops. Activation follows the smooth first-order law of De Groote et al. 2016.
 A physics `step` (semi-implicit Euler at 1 ms or RK4 at 2 ms) advances (theta, omega, activation);
 `control_step` holds an excitation for `substeps` physics steps; `rollout` scans control steps.
 Excitations are clipped to [0, 1] and activations kept in [0, 1].
+
+Inside a step, joint quantities are tuples of 3 scalars rather than (3,) arrays, and the posture travels with
+its cosines and sines (`kinematics.Posture`): under `vmap` every operation is then elementwise over the
+batch, without stacking, slicing, small reductions or recomputed trigonometry, which XLA:CPU compiles into
+fast loops (experiments/bench/arm_throughput.py measures it).
 """
 
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxarm._checks import as_array, as_matrix_rows
-from jaxarm.muscles import hill_forces, normalise_fibers, path_geometry
+from jaxarm.kinematics import posture, relative_trig
+from jaxarm.muscles import fiber_scalars, hill_force, muscle_paths, spanned_joints
 
 
 class ArmState(NamedTuple):
@@ -33,6 +40,23 @@ def checked_state(p, state):
     )
 
 
+def _checked_excitation(p, excitation):
+    return jnp.clip(as_array("excitation", excitation, (9,), p.dtype), 0.0, 1.0)
+
+
+def _split(vector):
+    return tuple(vector[k] for k in range(3))
+
+
+def _unpack(state):
+    """The integrators' form of a checked state: theta a `Posture`, omega a 3-tuple."""
+    return ArmState(posture(state.theta), _split(state.omega), state.activation)
+
+
+def _pack(state):
+    return ArmState(jnp.stack(state.theta.theta), jnp.stack(state.omega), state.activation)
+
+
 def rest_state(p, theta=None):
     """The arm at rest (omega = 0, activation = 0) at `theta` (3,) rad, by default the reference posture."""
     theta = p.reference_posture_rad if theta is None else as_array("theta", theta, (3,), p.dtype)
@@ -44,13 +68,13 @@ def joint_limits(p):
     return p.joint_lower_rad, p.joint_upper_rad
 
 
-def _mass_entries(p, theta):
+def _mass_entries(p, pose):
     """The six distinct entries (m11, m12, m13, m22, m23, m33) of the mass matrix (E15), kg m^2."""
-    l1, l2, _ = (p.link_lengths_m[k] for k in range(3))
-    c1, c2, c3 = (p.com_distances_m[k] for k in range(3))
-    m1, m2, m3 = (p.link_masses_kg[k] for k in range(3))
-    i1, i2, i3 = (p.link_inertias_kgm2[k] for k in range(3))
-    cos2, cos3, cos23 = jnp.cos(theta[1]), jnp.cos(theta[2]), jnp.cos(theta[1] + theta[2])
+    l1, l2 = p.link_lengths_m[0], p.link_lengths_m[1]
+    c1, c2, c3 = _split(p.com_distances_m)
+    m1, m2, m3 = _split(p.link_masses_kg)
+    i1, i2, i3 = _split(p.link_inertias_kgm2)
+    (cos2, cos3, cos23), _ = relative_trig(pose)
     m33 = i3 + m3 * c3 * c3
     m23 = m33 + m3 * l2 * c3 * cos3
     m22 = i2 + m2 * c2 * c2 + i3 + m3 * (l2 * l2 + c3 * c3 + 2.0 * l2 * c3 * cos3)
@@ -65,51 +89,53 @@ def _mass_entries(p, theta):
 def mass_matrix(p, theta):
     """Joint-space mass matrix M(theta), (3, 3) in kg m^2, symmetric positive definite (E15)."""
     theta = as_array("theta", theta, (3,), p.dtype)
-    m11, m12, m13, m22, m23, m33 = _mass_entries(p, theta)
+    m11, m12, m13, m22, m23, m33 = _mass_entries(p, posture(theta))
     return jnp.stack([jnp.stack([m11, m12, m13]), jnp.stack([m12, m22, m23]), jnp.stack([m13, m23, m33])])
 
 
 def _solve_mass(entries, rhs):
-    """M^-1 rhs for the symmetric 3x3 M given by its entries, by the adjugate (no LU, no pivoting)."""
+    """M^-1 rhs (3 scalars) for the symmetric 3x3 M given by its entries, by the adjugate (no LU)."""
     a, b, c, d, e, f = entries
     cof_a, cof_b, cof_c = d * f - e * e, c * e - b * f, b * e - c * d
     cof_d, cof_e, cof_f = a * f - c * c, b * c - a * e, a * d - b * b
     inv_det = 1.0 / (a * cof_a + b * cof_b + c * cof_c)
-    x, y, z = rhs[0], rhs[1], rhs[2]
-    return inv_det * jnp.stack([cof_a * x + cof_b * y + cof_c * z,
-                                cof_b * x + cof_d * y + cof_e * z,
-                                cof_c * x + cof_e * y + cof_f * z])
+    x, y, z = rhs
+    return (inv_det * (cof_a * x + cof_b * y + cof_c * z),
+            inv_det * (cof_b * x + cof_d * y + cof_e * z),
+            inv_det * (cof_c * x + cof_e * y + cof_f * z))
 
 
-def _coriolis(p, theta, omega):
+def _coriolis(p, pose, omega):
     l1, l2 = p.link_lengths_m[0], p.link_lengths_m[1]
     c2, c3 = p.com_distances_m[1], p.com_distances_m[2]
     m2, m3 = p.link_masses_kg[1], p.link_masses_kg[2]
-    alpha = (m2 * c2 + m3 * l2) * l1 * jnp.sin(theta[1])
-    beta = m3 * c3 * l1 * jnp.sin(theta[1] + theta[2])
-    gamma = m3 * c3 * l2 * jnp.sin(theta[2])
-    w1, w2, w3 = omega[0], omega[1], omega[2]
+    _, (sin2, sin3, sin23) = relative_trig(pose)
+    alpha = (m2 * c2 + m3 * l2) * l1 * sin2
+    beta = m3 * c3 * l1 * sin23
+    gamma = m3 * c3 * l2 * sin3
+    w1, w2, w3 = omega
     wrist_terms = 2.0 * w1 * w3 + 2.0 * w2 * w3 + w3 * w3
-    return jnp.stack([
-        -(alpha + beta) * (2.0 * w1 * w2 + w2 * w2) - (beta + gamma) * wrist_terms,
-        (alpha + beta) * w1 * w1 - gamma * wrist_terms,
-        beta * w1 * w1 + gamma * (w1 + w2) ** 2,
-    ])
+    return (-(alpha + beta) * (2.0 * w1 * w2 + w2 * w2) - (beta + gamma) * wrist_terms,
+            (alpha + beta) * w1 * w1 - gamma * wrist_terms,
+            beta * w1 * w1 + gamma * (w1 + w2) ** 2)
 
 
 def coriolis(p, theta, omega):
     """Coriolis and centrifugal torques h(theta, omega), (3,) in N m (E16): M theta'' + h = tau."""
     theta = as_array("theta", theta, (3,), p.dtype)
     omega = as_array("omega", omega, (3,), p.dtype)
-    return _coriolis(p, theta, omega)
+    return jnp.stack(_coriolis(p, posture(theta), _split(omega)))
 
 
 def _damping_and_limits(p, theta, omega):
-    below = jnp.maximum(p.joint_lower_rad - theta, 0.0)
-    above = jnp.maximum(theta - p.joint_upper_rad, 0.0)
-    stop = p.limit_stiffness_nm_per_rad2 * (below * below - above * above)
-    stop_damping = p.limit_damping_nms_per_rad2 * (below + above) * omega
-    return stop - stop_damping - p.joint_damping_nms_per_rad * omega
+    torques = []
+    for k in range(3):
+        below = jnp.maximum(p.joint_lower_rad[k] - theta[k], 0.0)
+        above = jnp.maximum(theta[k] - p.joint_upper_rad[k], 0.0)
+        stop = p.limit_stiffness_nm_per_rad2 * (below * below - above * above)
+        stop_damping = p.limit_damping_nms_per_rad2 * (below + above) * omega[k]
+        torques.append(stop - stop_damping - p.joint_damping_nms_per_rad[k] * omega[k])
+    return tuple(torques)
 
 
 def joint_damping_and_limit_torques(p, theta, omega):
@@ -120,29 +146,36 @@ def joint_damping_and_limit_torques(p, theta, omega):
     """
     theta = as_array("theta", theta, (3,), p.dtype)
     omega = as_array("omega", omega, (3,), p.dtype)
-    return _damping_and_limits(p, theta, omega)
+    return jnp.stack(_damping_and_limits(p, _split(theta), _split(omega)))
 
 
-def _muscle_forces_and_torques(p, theta, omega, activation):
-    _, _, lengths, dl_dtheta = path_geometry(p, theta)
-    l_norm, v_norm = normalise_fibers(p, lengths, dl_dtheta, omega)
-    forces = hill_forces(p, l_norm, v_norm, activation)
-    # tau_j = sum_i r_ij F_i with r = -dl/dtheta, written as a product-sum so it fuses under vmap.
-    return forces, -jnp.sum(dl_dtheta * forces[:, None], axis=0)
+def _muscle_forces_and_torques(p, pose, omega, activation):
+    """Muscle forces (9 scalars, N) and the joint torques they make (3 scalars, N m), muscle by muscle."""
+    spans = spanned_joints(p)
+    paths = muscle_paths(p, pose)
+    forces, torques = [], [0.0, 0.0, 0.0]
+    for i, (path, (l_norm, v_norm)) in enumerate(zip(paths, fiber_scalars(p, paths, omega))):
+        force = hill_force(p.max_isometric_force_n[i], activation[i], l_norm, v_norm)
+        for j in np.flatnonzero(spans[i]):  # tau_j = sum_i r_ij F_i with r = -dl/dtheta
+            torques[j] = torques[j] - path.length_gradient[j] * force
+        forces.append(force)
+    return forces, tuple(torques)
 
 
 def _joint_torques(p, state):
-    _, muscle_torque = _muscle_forces_and_torques(p, state.theta, state.omega, state.activation)
-    return muscle_torque + _damping_and_limits(p, state.theta, state.omega)
+    _, muscle = _muscle_forces_and_torques(p, state.theta, state.omega, state.activation)
+    other = _damping_and_limits(p, state.theta.theta, state.omega)
+    return tuple(m + o for m, o in zip(muscle, other))
 
 
 def joint_torques(p, state):
     """Total joint torques (3,), N m: muscle torques r^T F plus damping and soft stops."""
-    return _joint_torques(p, checked_state(p, state))
+    return jnp.stack(_joint_torques(p, _unpack(checked_state(p, state))))
 
 
-def _joint_acceleration(p, theta, omega, torque):
-    return _solve_mass(_mass_entries(p, theta), torque - _coriolis(p, theta, omega))
+def _joint_acceleration(p, pose, omega, torque):
+    bias = _coriolis(p, pose, omega)
+    return _solve_mass(_mass_entries(p, pose), tuple(t - h for t, h in zip(torque, bias)))
 
 
 def joint_acceleration(p, theta, omega, torque):
@@ -150,7 +183,7 @@ def joint_acceleration(p, theta, omega, torque):
     theta = as_array("theta", theta, (3,), p.dtype)
     omega = as_array("omega", omega, (3,), p.dtype)
     torque = as_array("torque", torque, (3,), p.dtype)
-    return _joint_acceleration(p, theta, omega, torque)
+    return jnp.stack(_joint_acceleration(p, posture(theta), _split(omega), _split(torque)))
 
 
 def _activation_rate(p, activation, excitation):
@@ -167,13 +200,12 @@ def activation_rate(p, activation, excitation):
     excitation (9,) is clipped to [0, 1].
     """
     activation = as_array("activation", activation, (9,), p.dtype)
-    excitation = jnp.clip(as_array("excitation", excitation, (9,), p.dtype), 0.0, 1.0)
-    return _activation_rate(p, activation, excitation)
+    return _activation_rate(p, activation, _checked_excitation(p, excitation))
 
 
 def _derivative(p, state, excitation):
-    _, muscle_torque = _muscle_forces_and_torques(p, state.theta, state.omega, state.activation)
-    torque = muscle_torque + _damping_and_limits(p, state.theta, state.omega)
+    """Time derivative of an unpacked state, as an ArmState of tuples (theta' = omega, omega', a')."""
+    torque = _joint_torques(p, state)
     acceleration = _joint_acceleration(p, state.theta, state.omega, torque)
     return ArmState(state.omega, acceleration, _activation_rate(p, state.activation, excitation))
 
@@ -183,27 +215,31 @@ def state_derivative(p, state, excitation):
 
     excitation (9,) is clipped to [0, 1].
     """
-    state = checked_state(p, state)
-    excitation = jnp.clip(as_array("excitation", excitation, (9,), p.dtype), 0.0, 1.0)
-    return _derivative(p, state, excitation)
+    rate = _derivative(p, _unpack(checked_state(p, state)), _checked_excitation(p, excitation))
+    return ArmState(jnp.stack(rate.theta), jnp.stack(rate.omega), rate.activation)
+
+
+def _moved(state, rate, dt):
+    """state + dt * rate for an unpacked state and a rate from `_derivative`."""
+    theta = tuple(q + dt * dq for q, dq in zip(state.theta.theta, rate.theta))
+    omega = tuple(w + dt * dw for w, dw in zip(state.omega, rate.omega))
+    return ArmState(posture(theta), omega, state.activation + dt * rate.activation)
 
 
 def _semi_implicit_euler(p, state, excitation, dt):
     rate = _derivative(p, state, excitation)
-    omega = state.omega + dt * rate.omega
-    return ArmState(state.theta + dt * omega, omega, state.activation + dt * rate.activation)
+    omega = tuple(w + dt * dw for w, dw in zip(state.omega, rate.omega))
+    theta = tuple(q + dt * w for q, w in zip(state.theta.theta, omega))
+    return ArmState(posture(theta), omega, state.activation + dt * rate.activation)
 
 
 def _rk4(p, state, excitation, dt):
-    def moved(base, rate, h):
-        return jax.tree.map(lambda x, dx: x + h * dx, base, rate)
-
     k1 = _derivative(p, state, excitation)
-    k2 = _derivative(p, moved(state, k1, 0.5 * dt), excitation)
-    k3 = _derivative(p, moved(state, k2, 0.5 * dt), excitation)
-    k4 = _derivative(p, moved(state, k3, dt), excitation)
+    k2 = _derivative(p, _moved(state, k1, 0.5 * dt), excitation)
+    k3 = _derivative(p, _moved(state, k2, 0.5 * dt), excitation)
+    k4 = _derivative(p, _moved(state, k3, dt), excitation)
     rate = jax.tree.map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
-    return moved(state, rate, dt)
+    return _moved(state, rate, dt)
 
 
 _INTEGRATE = {"semi_implicit_euler": _semi_implicit_euler, "rk4": _rk4}
@@ -219,10 +255,9 @@ def step(p, state, excitation, dt=None):
 
     excitation (9,) is clipped to [0, 1]; the new activation is clipped to [0, 1].
     """
-    state = checked_state(p, state)
-    excitation = jnp.clip(as_array("excitation", excitation, (9,), p.dtype), 0.0, 1.0)
+    state = _unpack(checked_state(p, state))
     dt = p.physics_dt_s if dt is None else jnp.asarray(dt, p.dtype)
-    return _step(p, state, excitation, dt)
+    return _pack(_step(p, state, _checked_excitation(p, excitation), dt))
 
 
 def _control_step(p, state, excitation):
@@ -234,18 +269,17 @@ def _control_step(p, state, excitation):
 
 def control_step(p, state, excitation):
     """`p.substeps` physics steps (default 50 x 1 ms) with `excitation` (9,) held; returns the new ArmState."""
-    state = checked_state(p, state)
-    excitation = jnp.clip(as_array("excitation", excitation, (9,), p.dtype), 0.0, 1.0)
-    return _control_step(p, state, excitation)
+    state = _unpack(checked_state(p, state))
+    return _pack(_control_step(p, state, _checked_excitation(p, excitation)))
 
 
 def rollout(p, state, excitations):
     """Control steps for each row of `excitations` (T, 9); returns the ArmState after each, fields (T, ...)."""
-    state = checked_state(p, state)
+    state = _unpack(checked_state(p, state))
     excitations = jnp.clip(as_matrix_rows("excitations", excitations, (9,), p.dtype), 0.0, 1.0)
 
     def one(current, excitation):
         new = _control_step(p, current, excitation)
-        return new, new
+        return new, _pack(new)
 
     return jax.lax.scan(one, state, excitations)[1]

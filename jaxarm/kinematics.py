@@ -5,44 +5,66 @@ theta_3 are relative angles (0 = straight, + = flexion). Link k points along e(p
 with phi = cumulative sum of theta. Positions are in m, in the base frame at the shoulder.
 """
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 
 from jaxarm._checks import as_array
 
 
-def cross2(a, b):
-    """z component of the 2-D cross product a x b over the last axis."""
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+class Posture(NamedTuple):
+    """Joint angles with the cosines and sines of the link angles phi, each a 3-tuple of scalars.
 
-
-def body_frames(p, theta):
-    """Frames of the 4 bodies (trunk, upper arm, forearm, hand): (origins (4, 2) m, cos (4,), sin (4,)).
-
-    A body's origin is its proximal joint (the trunk's is the shoulder) and its x axis runs along the link.
+    The integrators carry a Posture from step to step: the trigonometric functions of a posture are then
+    computed once, where the posture is updated. XLA:CPU otherwise recomputes them inside every fused loop
+    that uses them, which made them the largest cost of a step.
     """
+
+    theta: tuple
+    cos: tuple
+    sin: tuple
+
+
+def posture(theta):
+    """The `Posture` of joint angles theta (3 scalars or a (3,) array, rad)."""
     phi1 = theta[0]
     phi2 = phi1 + theta[1]
     phi3 = phi2 + theta[2]
-    phi = jnp.stack([phi1, phi2, phi3])
-    cos, sin = jnp.cos(phi), jnp.sin(phi)
-    segments = p.link_lengths_m[:2, None] * jnp.stack([cos[:2], sin[:2]], axis=-1)
-    elbow = segments[0]
-    wrist = elbow + segments[1]
-    zero = jnp.zeros_like(elbow)
-    origins = jnp.stack([zero, zero, elbow, wrist])
-    one = jnp.ones_like(phi1)
-    return origins, jnp.concatenate([one[None], cos]), jnp.concatenate([jnp.zeros_like(one)[None], sin])
+    return Posture((theta[0], theta[1], theta[2]), (jnp.cos(phi1), jnp.cos(phi2), jnp.cos(phi3)),
+                   (jnp.sin(phi1), jnp.sin(phi2), jnp.sin(phi3)))
 
 
-def _hand(p, origins, cos, sin):
-    return origins[3] + p.link_lengths_m[2] * jnp.stack([cos[3], sin[3]])
+def relative_trig(pose):
+    """cos and sin of (theta_2, theta_3, theta_2 + theta_3) from the link angles, by angle differences."""
+    (c1, c2, c3), (s1, s2, s3) = pose.cos, pose.sin
+    return (c2 * c1 + s2 * s1, c3 * c2 + s3 * s2, c3 * c1 + s3 * s1), \
+        (s2 * c1 - c2 * s1, s3 * c2 - c3 * s2, s3 * c1 - c3 * s1)
+
+
+def body_frames(p, pose):
+    """Frames of the 4 bodies (trunk, upper arm, forearm, hand) as 4-tuples of scalars:
+    (origin_x, origin_y, cos, sin), origins in m.
+
+    A body's origin is its proximal joint (the trunk's is the shoulder) and its x axis runs along the link.
+    Scalars rather than stacked arrays, so that batched code stays elementwise over the batch.
+    """
+    (cos1, cos2, cos3), (sin1, sin2, sin3) = pose.cos, pose.sin
+    elbow_x, elbow_y = p.link_lengths_m[0] * cos1, p.link_lengths_m[0] * sin1
+    wrist_x, wrist_y = elbow_x + p.link_lengths_m[1] * cos2, elbow_y + p.link_lengths_m[1] * sin2
+    # The trunk's frame and the shoulder are constant: Python floats, so no work is spent on them.
+    return (0.0, 0.0, elbow_x, wrist_x), (0.0, 0.0, elbow_y, wrist_y), (1.0, cos1, cos2, cos3), \
+        (0.0, sin1, sin2, sin3)
 
 
 def joint_positions(p, theta):
     """Shoulder, elbow, wrist and hand (endpoint) positions, (4, 2) in m."""
     theta = as_array("theta", theta, (3,), p.dtype)
-    origins, cos, sin = body_frames(p, theta)
-    return jnp.concatenate([origins[1:], _hand(p, origins, cos, sin)[None]])
+    origin_x, origin_y, cos, sin = body_frames(p, posture(theta))
+    hand_x = origin_x[3] + p.link_lengths_m[2] * cos[3]
+    hand_y = origin_y[3] + p.link_lengths_m[2] * sin[3]
+    positions = jnp.stack([jnp.stack(origin_x[1:] + (hand_x,)), jnp.stack(origin_y[1:] + (hand_y,))], axis=-1)
+    return positions.astype(p.dtype)
 
 
 def endpoint(p, theta):

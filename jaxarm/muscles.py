@@ -17,12 +17,14 @@ shortening). Force: F = F_max (a f_L(l_norm) f_V(v_norm) + f_PE(l_norm)) in N.
 """
 
 import dataclasses
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxarm._checks import as_array
-from jaxarm.kinematics import body_frames, cross2
+from jaxarm.kinematics import body_frames, posture
 
 # De Groote 2016 active force-length: three Gaussians (b1k, b2k, b3k, b4k), k = 1..3, dimensionless.
 _FL_B1 = (0.815067, 0.433005, 0.1)
@@ -59,7 +61,12 @@ def force_velocity(v_norm):
     the muscle push; it is held at 0 there.
     """
     d1, d2, d3, d4 = _FV_D
-    return jnp.maximum(d1 * jnp.arcsinh(d2 * jnp.asarray(v_norm) + d3) + d4, 0.0)
+    x = d2 * jnp.asarray(v_norm) + d3
+    # asinh(x) = log(|x| + sqrt(x^2 + 1)) with the sign of x: exact, no cancellation, one log and one sqrt
+    # (cheaper than jnp.arcsinh's branches); `where` instead of abs keeps the derivative right at x = 0.
+    magnitude = jnp.where(x >= 0.0, x, -x)
+    asinh = jnp.log(magnitude + jnp.sqrt(magnitude * magnitude + 1.0))
+    return jnp.maximum(d1 * jnp.where(x >= 0.0, asinh, -asinh) + d4, 0.0)
 
 
 def passive_force(l_norm):
@@ -68,42 +75,72 @@ def passive_force(l_norm):
     return jnp.expm1(_PE_SHAPE * stretch / _PE_STRAIN_AT_FMAX) / _PE_NORMALISER
 
 
-def _points_in_base(local_points, bodies, origins, cos, sin):
-    """Attachment points (9, 2) from body-frame coordinates; `bodies` is static, so indexing is free."""
-    index = np.asarray(bodies)
-    c, s, o = cos[index], sin[index], origins[index]
-    x = o[:, 0] + c * local_points[:, 0] - s * local_points[:, 1]
-    y = o[:, 1] + s * local_points[:, 0] + c * local_points[:, 1]
-    return jnp.stack([x, y], axis=-1)
+def _to_base(frames, body, local_point):
+    """Base-frame (x, y) of a point with body-frame coordinates `local_point` (2,); `body` is static."""
+    if body == 0:  # the trunk frame is the base frame
+        return local_point[0], local_point[1]
+    origin_x, origin_y, cos, sin = (component[body] for component in frames)
+    return (origin_x + cos * local_point[0] - sin * local_point[1],
+            origin_y + sin * local_point[0] + cos * local_point[1])
 
 
-def _moved_alone(moving, other):
-    """Static (9, 3) mask: joint j moves the `moving` attachment but not the `other` one (the muscle spans j).
+def spanned_joints(p):
+    """Static (9, 3) bool NumPy mask: muscle i spans joint j, i.e. joint j moves one attachment only."""
+    distal = np.arange(1, 4)[None, :]  # body k + 1 is the first body moved by joint k
+    moves_origin = np.asarray(p.origin_bodies)[:, None] >= distal
+    moves_insertion = np.asarray(p.insertion_bodies)[:, None] >= distal
+    return moves_origin != moves_insertion
 
-    A joint that moves both ends (or neither) leaves the length unchanged, so its moment arm is exactly 0.
+
+class MusclePath(NamedTuple):
+    """One muscle's path as scalars (m): the hot path of every step works on these, so that batched code
+    stays elementwise over the batch (XLA:CPU is slow at reductions over tiny axes).
+
+    length_gradient holds dl/dtheta_j (m/rad) for j = 0, 1, 2; the entry of a joint the muscle does not span is
+    the Python float 0.0 (exactly zero, and no computation).
     """
-    distal = np.arange(1, 4)[None, :]
-    return ((np.asarray(moving)[:, None] >= distal) & (np.asarray(other)[:, None] < distal)).astype(np.float64)
+
+    origin_x: jax.Array
+    origin_y: jax.Array
+    insertion_x: jax.Array
+    insertion_y: jax.Array
+    length: jax.Array
+    length_gradient: tuple
+
+
+def muscle_paths(p, pose):
+    """The 9 `MusclePath`s at a `Posture`."""
+    frames = body_frames(p, pose)
+    paths = []
+    for i, (origin_body, insertion_body) in enumerate(zip(p.origin_bodies, p.insertion_bodies)):
+        origin_x, origin_y = _to_base(frames, origin_body, p.origin_points_m[i])
+        insertion_x, insertion_y = _to_base(frames, insertion_body, p.insertion_points_m[i])
+        delta_x, delta_y = insertion_x - origin_x, insertion_y - origin_y
+        length = jnp.sqrt(delta_x * delta_x + delta_y * delta_y)
+        unit_x, unit_y = delta_x / length, delta_y / length
+        gradient = []
+        for joint in range(3):
+            # Joint k sits at the origin of body k + 1 and moves bodies k + 1 and beyond.
+            joint_x, joint_y = frames[0][joint + 1], frames[1][joint + 1]
+            moves_origin, moves_insertion = origin_body > joint, insertion_body > joint
+            if moves_insertion and not moves_origin:
+                gradient.append((insertion_x - joint_x) * unit_y - (insertion_y - joint_y) * unit_x)
+            elif moves_origin and not moves_insertion:
+                gradient.append((joint_x - origin_x) * unit_y - (joint_y - origin_y) * unit_x)
+            else:
+                gradient.append(0.0)
+        paths.append(MusclePath(origin_x, origin_y, insertion_x, insertion_y, length, tuple(gradient)))
+    return paths
 
 
 def path_geometry(p, theta):
-    """Attachment points, lengths and length Jacobian in one pass (theta already checked).
-
-    Returns (origins (9, 2) m, insertions (9, 2) m, l_MT (9,) m, dl/dtheta (9, 3) m/rad).
-    """
-    frames, cos, sin = body_frames(p, theta)
-    origins = _points_in_base(p.origin_points_m, p.origin_bodies, frames, cos, sin)
-    insertions = _points_in_base(p.insertion_points_m, p.insertion_bodies, frames, cos, sin)
-    delta = insertions - origins
-    lengths = jnp.sqrt(jnp.sum(jnp.square(delta), axis=-1))
-    unit = delta / lengths[:, None]
-    joints = frames[1:]  # shoulder, elbow, wrist: the proximal joints of bodies 1..3
-    moved_insertion = cross2(insertions[:, None, :] - joints[None], unit[:, None, :])
-    moved_origin = cross2(origins[:, None, :] - joints[None], unit[:, None, :])
-    dtype = lengths.dtype
-    dl_dtheta = (jnp.asarray(_moved_alone(p.insertion_bodies, p.origin_bodies), dtype) * moved_insertion
-                 - jnp.asarray(_moved_alone(p.origin_bodies, p.insertion_bodies), dtype) * moved_origin)
-    return origins, insertions, lengths, dl_dtheta
+    """(origins (9, 2) m, insertions (9, 2) m, l_MT (9,) m, dl/dtheta (9, 3) m/rad); theta already checked."""
+    paths = muscle_paths(p, posture(theta))
+    origins = jnp.stack([jnp.stack([path.origin_x, path.origin_y]) for path in paths])
+    insertions = jnp.stack([jnp.stack([path.insertion_x, path.insertion_y]) for path in paths])
+    lengths = jnp.stack([path.length for path in paths])
+    gradient = jnp.stack([jnp.stack(path.length_gradient) for path in paths])
+    return origins, insertions, lengths, jnp.asarray(gradient, lengths.dtype)
 
 
 def muscle_attachment_points(p, theta):
@@ -125,12 +162,16 @@ def moment_arms(p, theta):
     return -path_geometry(p, theta)[3]
 
 
-def normalise_fibers(p, lengths, dl_dtheta, omega):
-    """(l_norm, v_norm) from path lengths and their Jacobian (inputs already checked)."""
-    l_opt = p.optimal_fiber_length_m
-    l_norm = (lengths - p.tendon_slack_length_m) / l_opt
-    v_norm = jnp.sum(dl_dtheta * omega, axis=-1) / (p.max_contraction_velocity_lopt_per_s * l_opt)
-    return l_norm, v_norm
+def fiber_scalars(p, paths, omega):
+    """Per muscle (l_norm, v_norm) scalars from its path and the joint velocities omega (3, rad/s)."""
+    spans = spanned_joints(p)
+    fibers = []
+    for i, path in enumerate(paths):
+        l_norm = (path.length - p.tendon_slack_length_m[i]) / p.optimal_fiber_length_m[i]
+        length_rate = sum(path.length_gradient[j] * omega[j] for j in np.flatnonzero(spans[i]))
+        v_max = p.max_contraction_velocity_lopt_per_s * p.optimal_fiber_length_m[i]
+        fibers.append((l_norm, length_rate / v_max))
+    return fibers
 
 
 def fiber_state(p, theta, omega):
@@ -140,8 +181,13 @@ def fiber_state(p, theta, omega):
     """
     theta = as_array("theta", theta, (3,), p.dtype)
     omega = as_array("omega", omega, (3,), p.dtype)
-    _, _, lengths, dl_dtheta = path_geometry(p, theta)
-    return normalise_fibers(p, lengths, dl_dtheta, omega)
+    l_norm, v_norm = zip(*fiber_scalars(p, muscle_paths(p, posture(theta)), omega))
+    return jnp.stack(l_norm), jnp.stack(v_norm)
+
+
+def hill_force(max_force, activation, l_norm, v_norm):
+    """F_max (a f_L(l_norm) f_V(v_norm) + f_PE(l_norm)), N; elementwise, for one muscle or all."""
+    return max_force * (activation * force_length(l_norm) * force_velocity(v_norm) + passive_force(l_norm))
 
 
 def active_force_gain(p, theta, omega):
@@ -156,17 +202,11 @@ def passive_muscle_force(p, theta):
     return p.max_isometric_force_n * passive_force(l_norm)
 
 
-def hill_forces(p, l_norm, v_norm, activation):
-    """F_max (a f_L f_V + f_PE), N, from normalised fibre state and activation (inputs already checked)."""
-    active = force_length(l_norm) * force_velocity(v_norm)
-    return p.max_isometric_force_n * (activation * active + passive_force(l_norm))
-
-
 def muscle_forces(p, state):
     """Muscle (= tendon) forces (9,) in N at an `ArmState`; >= 0 (muscles only pull)."""
     l_norm, v_norm = fiber_state(p, state.theta, state.omega)
     activation = as_array("activation", state.activation, (9,), p.dtype)
-    return hill_forces(p, l_norm, v_norm, activation)
+    return hill_force(p.max_isometric_force_n, activation, l_norm, v_norm)
 
 
 def with_operating_point(p, reference_fiber_length):
