@@ -268,8 +268,8 @@ def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
         assert all(a <= b for e, l in zip(earlier, later) for a, b in zip(e, l))
 
 
-def reference_depth(pop, p):
-    """Longest path (in connections) from an input or the bias node to any node of genome p, plus one."""
+def reference_depths(pop, p):
+    """Depth of every node of genome p: longest path (in connections) from an input or the bias node."""
     incoming = {}
     for c in range(pop.conn_capacity):
         if pop.conn_valid[p, c] and pop.conn_enabled[p, c]:
@@ -282,16 +282,22 @@ def reference_depth(pop, p):
             return 0
         return 1 + max((depth(s) for s in incoming.get(node, [])), default=0)
 
-    return max(depth(int(i)) for i, v in zip(pop.node_id[p], pop.node_valid[p]) if v)
+    return {int(i): depth(int(i)) for i, v in zip(pop.node_id[p], pop.node_valid[p]) if v}, incoming
 
 
 def test_device_steps_follow_the_deepest_network_not_the_capacity():
+    """Scan steps = depth levels of nodes that feed other nodes (the outputs then take one final step)."""
     rng = np.random.default_rng(9)
     pop = random_population(rng, 6, 2, 1, True, 64, 256, 6)
     nets = compile_networks(pop)
-    deepest = max(reference_depth(pop, p) for p in range(pop.size))
-    assert deepest >= 3
-    assert nets.level_node.shape[1] == bucket(deepest - 1)  # scan steps: levels below the first
+    deepest, deepest_feeder = 0, 1
+    for p in range(pop.size):
+        depths, incoming = reference_depths(pop, p)
+        deepest = max(deepest, max(depths.values()))
+        feeders = {s for sources in incoming.values() for s in sources if depths[s] > 0}
+        deepest_feeder = max([deepest_feeder] + [depths[s] for s in feeders])
+    assert deepest >= 4 and deepest_feeder >= 3
+    assert nets.level_node.shape[1] == bucket(deepest_feeder - 1)
     hidden = int((pop.node_valid & (pop.node_kind == NODE_HIDDEN)).sum(1).max())
     assert nets.node_mask.shape[1] == 1 + bucket(hidden)  # GEMM columns: outputs + bucketed hidden nodes
 
