@@ -1,0 +1,358 @@
+"""NEAT hyperparameters: a frozen, validated dataclass with presets and TOML loading.
+
+Option names follow neat-python where the meaning is the same (``pop_size``, ``conn_add_prob``,
+``weight_mutate_rate``, ``compatibility_threshold``, ...). Per-gene rates mean what they mean in neat-python:
+for every gene, with probability ``*_mutate_rate`` the value is perturbed by a Gaussian of standard deviation
+``*_mutate_power``, otherwise with probability ``*_replace_rate`` it is replaced by a fresh initial value.
+The NEAT paper's per-genome weight-mutation probability (80 %) is ``weight_mutate_genome_prob``.
+
+The ``paper`` preset holds the settings of Stanley & Miikkulainen (2002), "Evolving Neural Networks through
+Augmenting Topologies", Evolutionary Computation 10(2), section 4 / appendix; ``PAPER_OPEN_CHOICES`` documents
+the values the paper leaves open. The ``neat-python`` preset mirrors neat-python's stock XOR example config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from typing import Any
+
+from jaxneat.activations import ACTIVATION_NAMES
+
+
+class ConfigError(ValueError):
+    """A config key is unknown, has the wrong type or lies outside its allowed range."""
+
+
+@dataclasses.dataclass(frozen=True)
+class NEATConfig:
+    # Problem. ``num_inputs`` counts the problem's inputs only; the bias is the engine's own.
+    num_inputs: int
+    num_outputs: int
+    pop_size: int = 150
+    bias_node: bool = True  # a bias input node of value 1 (NEAT paper); False: per-node biases only
+    initial_connection: str = "full"  # every input (and the bias node) connected to every output
+    feed_forward: bool = True
+
+    # Node activations (names from jaxneat.activations).
+    activation_default: str = "steep_sigmoid"
+    activation_options: tuple[str, ...] = ("steep_sigmoid",)
+    activation_mutate_rate: float = 0.0  # per hidden node (and output node unless output_activation is set)
+    output_activation: str | None = None  # fixed activation of every output node; None: like hidden nodes
+
+    # Node bias, per gene (neat-python semantics); inputs and the bias node have none.
+    bias_init_mean: float = 0.0
+    bias_init_stdev: float = 0.0
+    bias_init_type: str = "gaussian"
+    bias_min_value: float = -30.0
+    bias_max_value: float = 30.0
+    bias_mutate_power: float = 0.0
+    bias_mutate_rate: float = 0.0
+    bias_replace_rate: float = 0.0
+
+    # Node response (multiplies the weighted input sum), per gene.
+    response_init_mean: float = 1.0
+    response_init_stdev: float = 0.0
+    response_init_type: str = "gaussian"
+    response_min_value: float = -30.0
+    response_max_value: float = 30.0
+    response_mutate_power: float = 0.0
+    response_mutate_rate: float = 0.0
+    response_replace_rate: float = 0.0
+
+    # Connection weights. "gaussian": N(mean, stdev); "uniform": U(mean - 2 stdev, mean + 2 stdev), both
+    # clipped to [min, max] (neat-python's definitions).
+    weight_init_mean: float = 0.0
+    weight_init_stdev: float = 1.0
+    weight_init_type: str = "gaussian"
+    weight_min_value: float = -30.0
+    weight_max_value: float = 30.0
+    weight_mutate_power: float = 0.5
+    weight_mutate_genome_prob: float = 1.0  # probability that an offspring's weights are mutated at all
+    weight_mutate_rate: float = 0.8
+    weight_replace_rate: float = 0.1
+
+    # Structural mutations, per offspring.
+    node_add_prob: float = 0.03
+    conn_add_prob: float = 0.05
+    enabled_mutate_rate: float = 0.0  # per connection gene: the enabled flag is redrawn (50/50)
+
+    # Crossover.
+    mutate_only_prob: float = 0.25  # offspring from mutation without crossover
+    interspecies_mating_rate: float = 0.001
+    crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
+
+    # Compatibility distance delta = c1 E / N + c2 D / N + c3 W.
+    compatibility_threshold: float = 3.0
+    compatibility_excess_coefficient: float = 1.0  # c1
+    compatibility_disjoint_coefficient: float = 1.0  # c2
+    compatibility_weight_coefficient: float = 0.4  # c3
+    compatibility_normalize_min_genes: int = 20  # N = 1 while the larger genome has fewer genes than this
+    target_num_species: int = 0  # > 0: adjust the threshold each generation towards this many species
+    compatibility_threshold_step: float = 0.3
+    compatibility_threshold_min: float = 0.3
+
+    # Stagnation.
+    max_stagnation: int = 15
+    species_elitism: int = 2  # the best species are never removed for stagnation
+    species_fitness_func: str = "max"
+
+    # Reproduction.
+    elitism: int = 1  # best members of a species copied unchanged ...
+    elitism_min_species_size: int = 6  # ... when the species has at least this many members
+    survival_threshold: float = 0.2  # fraction of each species allowed to be a parent (at least 2)
+    fitness_offset: str = "min"  # sharing uses fitness - offset: "zero" (fitness must be >= 0) or "min"
+    reset_on_extinction: bool = False
+
+    # Padded capacities (0: automatic / unlimited).
+    initial_node_capacity: int = 0
+    initial_conn_capacity: int = 0
+    max_node_capacity: int = 0
+    max_conn_capacity: int = 0
+
+    def __post_init__(self):
+        _validate(self)
+
+    @property
+    def num_fixed_nodes(self) -> int:
+        return self.num_inputs + int(self.bias_node) + self.num_outputs
+
+    def replace(self, **changes) -> "NEATConfig":
+        _check_keys(changes)
+        return dataclasses.replace(self, **_coerce_all(changes))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["activation_options"] = list(self.activation_options)
+        return d
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "NEATConfig":
+        values = dict(values)
+        preset = values.pop("preset", None)
+        if preset is not None:
+            return cls.preset(preset, **values)
+        _check_keys(values)
+        for key in ("num_inputs", "num_outputs"):
+            if key not in values:
+                raise ConfigError(f"{key}: required")
+        return cls(**_coerce_all(values))
+
+    @classmethod
+    def from_toml(cls, path) -> "NEATConfig":
+        """Load a flat TOML table of options; an optional ``preset = "paper"`` key starts from a preset."""
+        with open(path, "rb") as f:
+            return cls.from_dict(tomllib.load(f))
+
+    @classmethod
+    def preset(cls, name: str, *, num_inputs: int, num_outputs: int, **overrides) -> "NEATConfig":
+        if name not in PRESETS:
+            raise ConfigError(f"preset: unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        _check_keys(overrides)
+        values = {**PRESETS[name], "num_inputs": num_inputs, "num_outputs": num_outputs, **overrides}
+        return cls(**_coerce_all(values))
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(NEATConfig)}
+_PROBABILITIES = (
+    "activation_mutate_rate", "bias_mutate_rate", "bias_replace_rate", "response_mutate_rate",
+    "response_replace_rate", "weight_mutate_genome_prob", "weight_mutate_rate", "weight_replace_rate",
+    "node_add_prob", "conn_add_prob", "enabled_mutate_rate", "mutate_only_prob", "interspecies_mating_rate",
+    "crossover_disable_prob",
+)
+_NON_NEGATIVE = (
+    "bias_init_stdev", "bias_mutate_power", "response_init_stdev", "response_mutate_power",
+    "weight_init_stdev", "weight_mutate_power", "compatibility_excess_coefficient",
+    "compatibility_disjoint_coefficient", "compatibility_weight_coefficient",
+    "compatibility_normalize_min_genes", "target_num_species", "compatibility_threshold_step",
+    "species_elitism", "elitism", "elitism_min_species_size", "initial_node_capacity",
+    "initial_conn_capacity", "max_node_capacity", "max_conn_capacity",
+)
+_CHOICES = {
+    "initial_connection": ("full",),
+    "bias_init_type": ("gaussian", "uniform"),
+    "response_init_type": ("gaussian", "uniform"),
+    "weight_init_type": ("gaussian", "uniform"),
+    "species_fitness_func": ("max", "mean"),
+    "fitness_offset": ("zero", "min"),
+}
+
+
+def _check_keys(values: dict) -> None:
+    unknown = sorted(set(values) - set(_FIELDS))
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown config key" + (f" (also unknown: {', '.join(unknown[1:])})"
+                                                                  if len(unknown) > 1 else ""))
+
+
+def _coerce(key: str, value):
+    kind = _FIELDS[key].type
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            if not (isinstance(value, float) and value.is_integer()):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return int(value)
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        return float(value)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    if kind == "str | None":
+        if value is not None and not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string or None, got {value!r}")
+        return value or None
+    if kind == "tuple[str, ...]":
+        if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{key}: expected a list of strings, got {value!r}")
+        return tuple(value)
+    raise AssertionError(f"no coercion for {key}: {kind}")
+
+
+def _coerce_all(values: dict) -> dict:
+    return {key: _coerce(key, value) for key, value in values.items()}
+
+
+def _validate(c: NEATConfig) -> None:
+    for key in _FIELDS:
+        value = getattr(c, key)
+        if _coerce(key, value) != value:
+            raise ConfigError(f"{key}: expected {_FIELDS[key].type}, got {value!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+
+    def require(ok: bool, key: str, what: str):
+        if not ok:
+            raise ConfigError(f"{key}: {what}, got {getattr(c, key)!r}")
+
+    require(c.num_inputs >= 1, "num_inputs", "must be >= 1")
+    require(c.num_outputs >= 1, "num_outputs", "must be >= 1")
+    require(c.pop_size >= 2, "pop_size", "must be >= 2")
+    require(c.feed_forward, "feed_forward", "only feed-forward networks are implemented (must be true)")
+    for key in _PROBABILITIES:
+        require(0.0 <= getattr(c, key) <= 1.0, key, "must be a probability in [0, 1]")
+    for key in _NON_NEGATIVE:
+        require(getattr(c, key) >= 0, key, "must be >= 0")
+    for key, choices in _CHOICES.items():
+        require(getattr(c, key) in choices, key, f"must be one of {', '.join(choices)}")
+    for gene in ("bias", "response", "weight"):
+        lo, hi = f"{gene}_min_value", f"{gene}_max_value"
+        require(getattr(c, lo) <= getattr(c, hi), lo, f"must be <= {hi} ({getattr(c, hi)})")
+        rate, replace = f"{gene}_mutate_rate", f"{gene}_replace_rate"
+        require(getattr(c, rate) + getattr(c, replace) <= 1.0, replace,
+                f"{rate} + {replace} must be <= 1")
+    require(c.activation_default in ACTIVATION_NAMES, "activation_default",
+            f"must be one of {', '.join(ACTIVATION_NAMES)}")
+    require(len(c.activation_options) > 0, "activation_options", "must not be empty")
+    for name in c.activation_options:
+        require(name in ACTIVATION_NAMES, "activation_options", f"unknown activation {name!r}; known: "
+                f"{', '.join(ACTIVATION_NAMES)}")
+    require(c.output_activation is None or c.output_activation in ACTIVATION_NAMES, "output_activation",
+            f"must be one of {', '.join(ACTIVATION_NAMES)}")
+    require(c.compatibility_threshold > 0, "compatibility_threshold", "must be > 0")
+    require(c.compatibility_threshold_min > 0, "compatibility_threshold_min", "must be > 0")
+    require(c.max_stagnation >= 1, "max_stagnation", "must be >= 1")
+    require(0.0 < c.survival_threshold <= 1.0, "survival_threshold", "must be in (0, 1]")
+    n_conns = (c.num_inputs + int(c.bias_node)) * c.num_outputs
+    for kind, needed in (("node", c.num_fixed_nodes), ("conn", n_conns)):
+        initial, maximum = f"initial_{kind}_capacity", f"max_{kind}_capacity"
+        require(getattr(c, initial) == 0 or getattr(c, initial) >= needed, initial,
+                f"must be 0 (automatic) or >= {needed}, the initial genome's {kind} genes")
+        require(getattr(c, maximum) == 0 or getattr(c, maximum) >= max(needed, getattr(c, initial)), maximum,
+                f"must be 0 (unlimited) or >= the initial {kind} capacity")
+
+
+# The NEAT paper's settings (Stanley & Miikkulainen 2002, section 4.1 and the XOR experiment).
+_PAPER = dict(
+    pop_size=150,
+    bias_node=True,
+    activation_default="steep_sigmoid",
+    activation_options=("steep_sigmoid",),
+    activation_mutate_rate=0.0,
+    bias_init_stdev=0.0, bias_mutate_rate=0.0, bias_replace_rate=0.0,
+    response_init_mean=1.0, response_init_stdev=0.0, response_mutate_rate=0.0, response_replace_rate=0.0,
+    weight_mutate_genome_prob=0.8,
+    weight_mutate_rate=0.9,
+    weight_replace_rate=0.1,
+    node_add_prob=0.03,
+    conn_add_prob=0.05,
+    enabled_mutate_rate=0.0,
+    mutate_only_prob=0.25,
+    interspecies_mating_rate=0.001,
+    crossover_disable_prob=0.75,
+    compatibility_threshold=3.0,
+    compatibility_excess_coefficient=1.0,
+    compatibility_disjoint_coefficient=1.0,
+    compatibility_weight_coefficient=0.4,
+    compatibility_normalize_min_genes=20,
+    target_num_species=0,
+    max_stagnation=15,
+    species_fitness_func="max",
+    elitism=1,
+    elitism_min_species_size=6,
+    fitness_offset="zero",
+    # Values the paper leaves open (see PAPER_OPEN_CHOICES).
+    weight_init_type="gaussian",
+    weight_init_mean=0.0,
+    weight_init_stdev=1.0,
+    weight_mutate_power=0.5,
+    weight_min_value=-8.0,
+    weight_max_value=8.0,
+    species_elitism=2,
+    survival_threshold=0.2,
+)
+
+PAPER_OPEN_CHOICES = {
+    "weight_init_type / weight_init_stdev": "gaussian, 1.0: the paper only says 'random weights'",
+    "weight_mutate_power": "0.5 (Gaussian perturbation standard deviation): the paper gives no size",
+    "weight_min_value / weight_max_value": "-8 / 8: the paper gives no range; with the 4.9 slope this "
+                                           "already saturates the sigmoid",
+    "survival_threshold": "0.2: the paper removes 'the lowest performing members'; 20 % is the common "
+                          "choice (neat_reference.md section 1, neat-python's default)",
+    "species_elitism": "2: the paper does not say what keeps the population alive when every species "
+                       "stagnates; the two best species are protected",
+}
+
+# neat-python's stock XOR example config (examples/xor/config-feedforward). Differences that remain:
+# neat-python's 'sigmoid' is logistic(5 x) (steep_sigmoid here is 4.9 x), its distance also counts node
+# genes, it deletes nodes and connections (conn_delete_prob 0.5, node_delete_prob 0.2; not implemented here),
+# and it normalises adjusted fitness by the population's fitness range.
+_NEAT_PYTHON = dict(
+    pop_size=150,
+    bias_node=False,
+    activation_default="steep_sigmoid",
+    activation_options=("steep_sigmoid",),
+    activation_mutate_rate=0.0,
+    bias_init_mean=0.0, bias_init_stdev=1.0, bias_min_value=-30.0, bias_max_value=30.0,
+    bias_mutate_power=0.5, bias_mutate_rate=0.7, bias_replace_rate=0.1,
+    response_init_mean=1.0, response_init_stdev=0.0, response_mutate_rate=0.0, response_replace_rate=0.0,
+    weight_init_mean=0.0, weight_init_stdev=1.0, weight_min_value=-30.0, weight_max_value=30.0,
+    weight_mutate_power=0.5, weight_mutate_genome_prob=1.0, weight_mutate_rate=0.8, weight_replace_rate=0.1,
+    conn_add_prob=0.5,
+    node_add_prob=0.2,
+    enabled_mutate_rate=0.01,
+    mutate_only_prob=0.0,
+    interspecies_mating_rate=0.0,
+    crossover_disable_prob=0.75,
+    compatibility_threshold=3.0,
+    compatibility_excess_coefficient=1.0,
+    compatibility_disjoint_coefficient=1.0,
+    compatibility_weight_coefficient=0.5,
+    compatibility_normalize_min_genes=0,
+    max_stagnation=20,
+    species_elitism=2,
+    species_fitness_func="max",
+    elitism=2,
+    elitism_min_species_size=0,
+    survival_threshold=0.2,
+    fitness_offset="min",
+)
+
+PRESETS = {"paper": _PAPER, "neat-python": _NEAT_PYTHON}

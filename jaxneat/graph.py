@@ -1,0 +1,92 @@
+"""Vectorised graph queries over padded genomes: node-slot lookup, reachability, cycles, depth.
+
+Every function works on a stack of R genomes at once (leading axis R), so the host never loops over genomes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_EMPTY_KEY = (1 << 31) - 1  # larger than any node id or innovation number (int32)
+
+
+def row_keys(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """int64 keys ``row << 32 | value`` ((R, M) -> (R, M)); empty slots get a key after every valid one.
+
+    Rows whose valid values are ascending and form a prefix give keys sorted over the whole array, so one
+    ``np.searchsorted`` looks values up in every row at once.
+    """
+    rows = np.arange(values.shape[0], dtype=np.int64)[:, None] << 32
+    return rows | np.where(valid, values, _EMPTY_KEY).astype(np.int64)
+
+
+def lookup(sorted_values: np.ndarray, sorted_valid: np.ndarray, queries: np.ndarray,
+           query_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Position of each query in its row of ``sorted_values`` (valid prefix, ascending), and whether found.
+
+    ``queries`` is (R, M) (row r searches row r), or 1-D together with ``query_rows``. Positions of missing
+    queries are clipped into the row and must be masked by ``found``.
+    """
+    width = sorted_values.shape[1]
+    keys = row_keys(sorted_values, sorted_valid).ravel()
+    if query_rows is None:
+        query_rows = np.broadcast_to(np.arange(queries.shape[0])[:, None], queries.shape)
+    q = (query_rows.astype(np.int64) << 32) | queries.astype(np.int64)
+    pos = np.minimum(np.searchsorted(keys, q), keys.size - 1)
+    found = keys[pos] == q
+    return (pos - query_rows.astype(np.int64) * width).clip(0, width - 1), found
+
+
+def node_slots(node_id: np.ndarray, node_valid: np.ndarray, ids: np.ndarray):
+    """Node slot of each node id in ``ids`` (R, M) within its genome, and whether the genome has that node."""
+    return lookup(node_id, node_valid, ids)
+
+
+def adjacency(num_slots: int, in_slot: np.ndarray, out_slot: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(R, N, N) boolean adjacency: ``[r, i, j]`` when genome r has a masked connection from slot i to j."""
+    rows, cols = np.nonzero(mask)
+    adj = np.zeros((mask.shape[0], num_slots, num_slots), bool)
+    adj[rows, in_slot[rows, cols], out_slot[rows, cols]] = True
+    return adj
+
+
+def reachability(adj: np.ndarray) -> np.ndarray:
+    """Transitive closure by repeated squaring: ``[r, i, j]`` when a path of length >= 1 leads from i to j."""
+    reach = adj.astype(np.float32)
+    for _ in range(max(1, int(np.ceil(np.log2(max(adj.shape[-1], 2)))))):
+        new = np.minimum(reach + reach @ reach, 1.0)
+        if np.array_equal(new, reach):
+            break
+        reach = new
+    return reach > 0
+
+
+def has_cycle(num_slots: int, in_slot: np.ndarray, out_slot: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(R,) whether the masked connections of each genome contain a directed cycle.
+
+    Nodes without incoming edges from the remaining nodes are peeled off, level by level; whatever remains
+    lies on or after a cycle. Costs (depth + 1) passes over (R, N, N), not a transitive closure.
+    """
+    adj = adjacency(num_slots, in_slot, out_slot, mask)
+    remaining = adj.any(axis=1) | adj.any(axis=2)
+    for _ in range(num_slots + 1):
+        fed = (adj & remaining[:, :, None]).any(axis=1)
+        peel = remaining & ~fed
+        if not peel.any():
+            break
+        remaining &= ~peel
+    return remaining.any(axis=1)
+
+
+def longest_path_depth(num_nodes: int, src: np.ndarray, dst: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """Depth of every node of one DAG: 0 for ``sources`` (a boolean mask), else 1 + the deepest predecessor
+    (nodes without predecessors get 1). ``src``/``dst`` are node indices of the edges."""
+    depth = np.where(sources, 0, 1)
+    for _ in range(num_nodes):
+        new = depth.copy()
+        np.maximum.at(new, dst, depth[src] + 1)
+        new[sources] = 0
+        if np.array_equal(new, depth):
+            return depth
+        depth = new
+    raise ValueError("the graph contains a cycle")

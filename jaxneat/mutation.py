@@ -1,0 +1,227 @@
+"""NEAT mutations as masked array operations over a whole population (Stanley & Miikkulainen 2002, 3.1).
+
+- Weights, biases, responses: per gene, perturbed by a Gaussian or replaced by a fresh initial value
+  (neat-python's semantics; the paper's "80 % of genomes" is ``weight_mutate_genome_prob``).
+- Activation and enabled-flag mutation, per gene.
+- Add node: an enabled connection a -> b is split; it is disabled and a -> new (weight 1) and new -> b (the
+  old weight) are added.
+- Add connection: between two nodes not yet connected (by any gene, enabled or not) and only where it closes
+  no cycle among all of the genome's connections, drawn uniformly among all such pairs.
+
+Every function modifies the population it is given in place (the caller owns it) and returns the population,
+which is a new, larger one when the capacities had to grow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxneat.activations import activation_index
+from jaxneat.config import NEATConfig
+from jaxneat.genome import CONN_FIELDS, NODE_FIELDS, NODE_HIDDEN, NODE_OUTPUT, Population, next_pow2
+from jaxneat.graph import adjacency, lookup, node_slots, reachability, row_keys
+from jaxneat.innovation import InnovationRecord
+
+
+def sample_initial(config: NEATConfig, gene: str, rng: np.random.Generator, size) -> np.ndarray:
+    """Initial values of ``gene`` ("weight", "bias" or "response") as float32, per the config."""
+    mean, stdev = getattr(config, f"{gene}_init_mean"), getattr(config, f"{gene}_init_stdev")
+    lo, hi = getattr(config, f"{gene}_min_value"), getattr(config, f"{gene}_max_value")
+    if getattr(config, f"{gene}_init_type") == "gaussian":
+        values = rng.normal(mean, stdev, size) if stdev > 0 else np.full(size, mean)
+    else:
+        values = rng.uniform(max(lo, mean - 2 * stdev), min(hi, mean + 2 * stdev), size)
+    return np.clip(values, lo, hi).astype(np.float32)
+
+
+def mutate_values(values: np.ndarray, mask: np.ndarray, config: NEATConfig, gene: str,
+                  rng: np.random.Generator) -> None:
+    """Perturb or replace the masked entries of ``values`` in place (per-gene rates of ``gene``)."""
+    rate, replace = getattr(config, f"{gene}_mutate_rate"), getattr(config, f"{gene}_replace_rate")
+    if rate == 0.0 and replace == 0.0:
+        return
+    flat = values.reshape(-1)
+    index = np.flatnonzero(mask)
+    u = rng.random(index.size)
+    perturbed = index[u < rate]
+    replaced = index[(u >= rate) & (u < rate + replace)]
+    power = getattr(config, f"{gene}_mutate_power")
+    lo, hi = getattr(config, f"{gene}_min_value"), getattr(config, f"{gene}_max_value")
+    flat[perturbed] = np.clip(flat[perturbed] + power * rng.standard_normal(perturbed.size), lo, hi)
+    flat[replaced] = sample_initial(config, gene, rng, replaced.size)
+
+
+def mutate(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random.Generator,
+           record: InnovationRecord, counts: dict) -> tuple[Population, InnovationRecord]:
+    """Apply every mutation to the genomes ``rows`` (boolean (P,) mask); structural counts go to ``counts``."""
+    mutate_attributes(pop, rows, config, rng)
+    pop, record = add_nodes(pop, rows & (rng.random(pop.size) < config.node_add_prob), config, rng, record,
+                            counts)
+    pop, record = add_connections(pop, rows & (rng.random(pop.size) < config.conn_add_prob), config, rng,
+                                  record, counts)
+    return pop, record
+
+
+def mutate_attributes(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random.Generator) -> None:
+    weight_rows = rows & (rng.random(pop.size) < config.weight_mutate_genome_prob)
+    mutate_values(pop.conn_weight, weight_rows[:, None] & pop.conn_valid, config, "weight", rng)
+    kind = pop.node_kind
+    computed = rows[:, None] & pop.node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
+    mutate_values(pop.node_bias, computed, config, "bias", rng)
+    mutate_values(pop.node_response, computed, config, "response", rng)
+    if config.activation_mutate_rate > 0:
+        mutable = computed if config.output_activation is None else computed & (kind == NODE_HIDDEN)
+        index = np.flatnonzero(mutable)
+        chosen = index[rng.random(index.size) < config.activation_mutate_rate]
+        options = np.array([activation_index(a) for a in config.activation_options], np.int8)
+        pop.node_activation.reshape(-1)[chosen] = options[rng.integers(0, options.size, chosen.size)]
+    if config.enabled_mutate_rate > 0:
+        index = np.flatnonzero(rows[:, None] & pop.conn_valid)
+        chosen = index[rng.random(index.size) < config.enabled_mutate_rate]
+        pop.conn_enabled.reshape(-1)[chosen] = rng.random(chosen.size) < 0.5
+
+
+def make_room(pop: Population, nodes_needed: np.ndarray, conns_needed: np.ndarray, config: NEATConfig,
+              counts: dict) -> tuple[Population, np.ndarray]:
+    """Grow the capacities to the next power-of-two bucket when a genome needs more slots than are left.
+
+    Returns the (possibly new) population and a mask of the genomes whose needs fit; needs beyond the
+    config's maximum capacities are refused and counted (``counts["refused"]``).
+    """
+    fits = np.ones(len(nodes_needed), bool)
+    if config.max_node_capacity:
+        fits &= nodes_needed <= config.max_node_capacity
+    if config.max_conn_capacity:
+        fits &= conns_needed <= config.max_conn_capacity
+    counts["refused"] = counts.get("refused", 0) + int(np.sum(~fits))
+    if not fits.any():
+        return pop, fits
+    node_capacity = _bucket(pop.node_capacity, int(nodes_needed[fits].max()), config.max_node_capacity,
+                            "nodes", counts)
+    conn_capacity = _bucket(pop.conn_capacity, int(conns_needed[fits].max()), config.max_conn_capacity,
+                            "conns", counts)
+    if (node_capacity, conn_capacity) != (pop.node_capacity, pop.conn_capacity):
+        pop = pop.with_capacity(node_capacity, conn_capacity)
+    return pop, fits
+
+
+def _bucket(current: int, largest: int, maximum: int, kind: str, counts: dict) -> int:
+    """The next power of two that holds ``largest`` slots (at most ``maximum`` when set)."""
+    if largest <= current:
+        return current
+    counts[f"grown_{kind}"] = counts.get(f"grown_{kind}", 0) + 1
+    return min(next_pow2(largest), maximum) if maximum else next_pow2(largest)
+
+
+def sort_genes(pop: Population, genomes: np.ndarray) -> None:
+    """Restore the slot order (nodes by id, connections by innovation) of ``genomes`` in place."""
+    for fields, key_field, valid_field in ((NODE_FIELDS, "node_id", "node_valid"),
+                                           (CONN_FIELDS, "conn_innovation", "conn_valid")):
+        keys = row_keys(getattr(pop, key_field)[genomes], getattr(pop, valid_field)[genomes])
+        unsorted = np.any(keys[:, 1:] < keys[:, :-1], axis=1)
+        rows, keys = genomes[unsorted], keys[unsorted]
+        if rows.size == 0:
+            continue
+        order = np.argsort(keys, axis=1, kind="stable")
+        for name in fields:
+            field = getattr(pop, name)
+            field[rows] = np.take_along_axis(field[rows], order, axis=1)
+
+
+def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np.random.Generator,
+              record: InnovationRecord, counts: dict) -> tuple[Population, InnovationRecord]:
+    """Split one random enabled connection in every selected genome that has one."""
+    genomes = np.flatnonzero(selected)
+    genomes = genomes[np.any(pop.conn_valid[genomes] & pop.conn_enabled[genomes], axis=1)]
+    if genomes.size == 0:
+        return pop, record
+    n_nodes, n_conns = pop.node_valid[genomes].sum(axis=1), pop.conn_valid[genomes].sum(axis=1)
+    pop, fits = make_room(pop, n_nodes + 1, n_conns + 2, config, counts)
+    genomes, n_nodes, n_conns = genomes[fits], n_nodes[fits], n_conns[fits]
+    if genomes.size == 0:
+        return pop, record
+    enabled = pop.conn_valid[genomes] & pop.conn_enabled[genomes]
+    pick = (rng.random(genomes.size) * enabled.sum(axis=1)).astype(np.int64)
+    slot = np.argmax(np.cumsum(enabled, axis=1) > pick[:, None], axis=1)
+    a, b = pop.conn_in[genomes, slot], pop.conn_out[genomes, slot]
+    weight = pop.conn_weight[genomes, slot]
+    split = pop.conn_innovation[genomes, slot]
+
+    new_node, record = record.split_node_ids(split)
+    _, held = node_slots(pop.node_id[genomes], pop.node_valid[genomes], new_node[:, None])
+    held = held[:, 0]
+    if held.any():
+        # Re-splitting a re-enabled connection: the genome already holds that split's node.
+        again, inverse = np.unique(split[held], return_inverse=True)
+        fresh, record = record.fresh_node_ids(again.size)
+        new_node[held] = fresh[inverse]
+    innovations, record = record.connections(np.stack([a, new_node], 1), np.stack([new_node, b], 1))
+
+    pop.conn_enabled[genomes, slot] = False
+    n = n_nodes
+    pop.node_id[genomes, n] = new_node
+    pop.node_kind[genomes, n] = NODE_HIDDEN
+    pop.node_activation[genomes, n] = activation_index(config.activation_default)
+    pop.node_bias[genomes, n] = sample_initial(config, "bias", rng, genomes.size)
+    pop.node_response[genomes, n] = sample_initial(config, "response", rng, genomes.size)
+    pop.node_valid[genomes, n] = True
+    c = n_conns[:, None] + np.arange(2)
+    rows = genomes[:, None]
+    pop.conn_in[rows, c] = np.stack([a, new_node], 1)
+    pop.conn_out[rows, c] = np.stack([new_node, b], 1)
+    pop.conn_weight[rows, c] = np.stack([np.ones_like(weight), weight], 1)
+    pop.conn_enabled[rows, c] = True
+    pop.conn_innovation[rows, c] = innovations
+    pop.conn_valid[rows, c] = True
+    sort_genes(pop, genomes)
+    counts["node_added"] = counts.get("node_added", 0) + int(genomes.size)
+    return pop, record
+
+
+def add_connections(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np.random.Generator,
+                    record: InnovationRecord, counts: dict) -> tuple[Population, InnovationRecord]:
+    """Add one new connection, uniform among the admissible pairs, to every selected genome."""
+    genomes = np.flatnonzero(selected)
+    if genomes.size == 0:
+        return pop, record
+    node_id, node_valid = pop.node_id[genomes], pop.node_valid[genomes]
+    conn_valid = pop.conn_valid[genomes]
+    in_slot, _ = lookup(node_id, node_valid, pop.conn_in[genomes])
+    out_slot, _ = lookup(node_id, node_valid, pop.conn_out[genomes])
+    adj = adjacency(pop.node_capacity, in_slot, out_slot, conn_valid)
+    reach = reachability(adj)
+    kind = pop.node_kind[genomes]
+    target = node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
+    # Pair (u, v) is admissible when u -> v is new and v does not already reach u (no cycle).
+    admissible = node_valid[:, :, None] & target[:, None, :] & ~adj & ~np.swapaxes(reach, 1, 2)
+    diagonal = np.arange(pop.node_capacity)
+    admissible[:, diagonal, diagonal] = False
+    admissible = admissible.reshape(genomes.size, -1)
+    n_pairs = admissible.sum(axis=1)
+    has_pair = n_pairs > 0
+    counts["conn_add_no_pair"] = counts.get("conn_add_no_pair", 0) + int(np.sum(~has_pair))
+    pick = (rng.random(genomes.size) * n_pairs).astype(np.int64)
+    flat = np.argmax(np.cumsum(admissible, axis=1) > pick[:, None], axis=1)
+    genomes, flat = genomes[has_pair], flat[has_pair]
+    node_id = node_id[has_pair]
+    if genomes.size == 0:
+        return pop, record
+    n_slots = pop.node_capacity
+    n_conns = pop.conn_valid[genomes].sum(axis=1)
+    pop, fits = make_room(pop, node_valid[has_pair].sum(axis=1), n_conns + 1, config, counts)
+    genomes, flat, node_id, n_conns = genomes[fits], flat[fits], node_id[fits], n_conns[fits]
+    if genomes.size == 0:
+        return pop, record
+    rows = np.arange(genomes.size)
+    u, v = node_id[rows, flat // n_slots], node_id[rows, flat % n_slots]
+    innovations, record = record.connections(u, v)
+    c = n_conns
+    pop.conn_in[genomes, c] = u
+    pop.conn_out[genomes, c] = v
+    pop.conn_weight[genomes, c] = sample_initial(config, "weight", rng, genomes.size)
+    pop.conn_enabled[genomes, c] = True
+    pop.conn_innovation[genomes, c] = innovations
+    pop.conn_valid[genomes, c] = True
+    sort_genes(pop, genomes)
+    counts["conn_added"] = counts.get("conn_added", 0) + int(genomes.size)
+    return pop, record

@@ -1,0 +1,262 @@
+"""The NEAT loop (Stanley & Miikkulainen 2002): ``init`` / ``networks`` / ``tell`` / ``run``.
+
+Config and state are separate (as in evosax): ``NEAT(config)`` holds the static config, ``NEATState`` the
+whole evolution state, including its random generator state, so ``tell`` is a pure function of
+``(state, fitness)``: the same state and fitness always give the same next state, and several independent
+runs can be stepped in lockstep (evaluate their populations together, ``tell`` each its slice).
+
+One generation: the host compiles ``state.population`` into device arrays (``networks``), the user's fitness
+function evaluates them all in one call, and ``tell`` runs stagnation, fitness sharing, offspring allocation,
+crossover, mutation and speciation of the new population on the host (NumPy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from jaxneat import stagnation
+from jaxneat.activations import activation_index
+from jaxneat.config import NEATConfig
+from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, minimal_population, next_pow2
+from jaxneat.innovation import InnovationRecord
+from jaxneat.mutation import sample_initial
+from jaxneat.network import compile_networks
+from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
+from jaxneat.species import SpeciesSet, speciate
+
+
+class CompleteExtinctionError(RuntimeError):
+    """Every species stagnated (possible only with ``species_elitism = 0``) and ``reset_on_extinction`` is off."""
+
+
+@dataclasses.dataclass(frozen=True)
+class NEATState:
+    """Everything a run needs to continue: population, species, innovation record, random state, history."""
+
+    config: NEATConfig
+    generation: int  # index of the generation ``population`` belongs to (0 for the initial one)
+    population: Population
+    member_species: np.ndarray  # (P,) species index (into ``species``) of every genome
+    species: SpeciesSet
+    innovation: InnovationRecord
+    compatibility_threshold: float
+    rng_state: dict  # numpy PCG64 bit_generator.state (JSON-serialisable)
+    best_genome: Genome | None  # best genome of all evaluated generations, with its fitness
+    history: tuple[dict, ...]  # one ``info`` dict per ``tell``
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    best: Genome | None
+    state: NEATState
+    history: tuple[dict, ...]
+    solved: bool  # the fitness threshold was reached
+
+
+def _generator(state: dict) -> np.random.Generator:
+    rng = np.random.Generator(np.random.PCG64())
+    rng.bit_generator.state = state
+    return rng
+
+
+class NEAT:
+    """NEAT for a fixed config: ``state = neat.init(seed)``, then ``state, info = neat.tell(state, fitness)``."""
+
+    def __init__(self, config: NEATConfig):
+        if not isinstance(config, NEATConfig):
+            raise TypeError(f"config: expected a NEATConfig, got {type(config).__name__}")
+        self.config = config
+        options = {config.activation_default, *config.activation_options}
+        if config.output_activation is not None:
+            options.add(config.output_activation)
+        self.activations = tuple(sorted(activation_index(a) for a in options))
+
+    def init(self, seed: int) -> NEATState:
+        """The initial population of minimal fully connected genomes with random weights, speciated."""
+        c = self.config
+        rng = np.random.Generator(np.random.PCG64(seed))
+        pop = self._minimal_genomes(rng, c.pop_size)
+        record = InnovationRecord.from_population(pop, next_node_id=c.num_fixed_nodes)
+        member, species = speciate(pop, SpeciesSet.empty(pop), c.compatibility_threshold, c, rng, 0)
+        return NEATState(c, 0, pop, member, species, record, c.compatibility_threshold,
+                         rng.bit_generator.state, None, ())
+
+    def _minimal_genomes(self, rng: np.random.Generator, size: int) -> Population:
+        c = self.config
+        n_conns = (c.num_inputs + int(c.bias_node)) * c.num_outputs
+        pop = minimal_population(size, c.num_inputs, c.num_outputs, c.bias_node,
+                                 c.initial_node_capacity or next_pow2(c.num_fixed_nodes + 1),
+                                 c.initial_conn_capacity or next_pow2(n_conns + 1))
+        outputs = pop.node_kind == NODE_OUTPUT
+        pop.node_activation[:, :c.num_fixed_nodes] = activation_index("identity")
+        pop.node_activation[outputs] = activation_index(c.output_activation or c.activation_default)
+        pop.node_bias[outputs] = sample_initial(c, "bias", rng, int(outputs.sum()))
+        pop.node_response[outputs] = sample_initial(c, "response", rng, int(outputs.sum()))
+        pop.conn_weight[:, :n_conns] = sample_initial(c, "weight", rng, (size, n_conns))
+        return pop
+
+    def ask(self, state: NEATState) -> Population:
+        """The population to evaluate (host arrays), e.g. to batch several runs into one evaluation."""
+        return state.population
+
+    def networks(self, state: NEATState, grow_from=None):
+        """The device pytree of every genome's evaluation arrays (``jaxneat.network.compile_networks``).
+
+        ``grow_from``: the previous generation's networks, so that within a run the compiled shapes only
+        grow (and the evaluator compiles once per bucket).
+        """
+        return compile_networks(state.population, activations=self.activations, grow_from=grow_from)
+
+    def best(self, state: NEATState) -> Genome:
+        """The best genome of all evaluated generations (its ``fitness`` set)."""
+        if state.best_genome is None:
+            raise ValueError("best: no generation has been evaluated yet (call tell first)")
+        return state.best_genome
+
+    def tell(self, state: NEATState, fitness, eval_seconds: float | None = None) -> tuple[NEATState, dict]:
+        """Give the fitness (P,) of ``state.population`` (maximised) and get the next generation.
+
+        NaN or infinite fitness counts as the worst and is reported in ``info["nonfinite_fitness"]``; a
+        fitness of the wrong length or dtype raises an error.
+        """
+        start = time.perf_counter()
+        c = self.config
+        if state.config != c:
+            raise ValueError("state: this state was created with a different config")
+        pop = state.population
+        fitness = Fitness.clean(check_fitness(fitness, pop.size))
+        rng = _generator(state.rng_state)
+        counts: dict[str, int] = {}
+        generation = state.generation
+
+        species, stagnant, _ = stagnation.update(state.species, fitness.value, state.member_species,
+                                                  generation, c)
+        member = state.member_species
+        shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
+        sizes = np.bincount(member, minlength=species.count)
+        if stagnant.all():
+            if not c.reset_on_extinction:
+                raise CompleteExtinctionError(
+                    f"generation {generation}: every species stagnated for max_stagnation = "
+                    f"{c.max_stagnation} generations (species_elitism = 0, reset_on_extinction = false)")
+            next_pop, record = self._minimal_genomes(rng, c.pop_size), state.innovation
+            next_pop = next_pop.with_capacity(max(next_pop.node_capacity, pop.node_capacity),
+                                              max(next_pop.conn_capacity, pop.conn_capacity))
+            surviving = SpeciesSet.empty(next_pop)
+            counts["extinctions"] = 1
+        else:
+            offspring = allocate_offspring(shares, sizes, ~stagnant, c.pop_size)
+            next_pop, record = reproduce(pop, fitness, member, offspring, c, rng, state.innovation, counts)
+            surviving = species.take(np.flatnonzero(offspring > 0))
+        threshold = state.compatibility_threshold
+        next_member, next_species = speciate(next_pop, surviving, threshold, c, rng, generation + 1)
+        if c.target_num_species:
+            step = c.compatibility_threshold_step * np.sign(next_species.count - c.target_num_species)
+            threshold = max(c.compatibility_threshold_min, threshold + step)
+
+        score = fitness.score
+        champion = int(np.argmax(score))
+        hidden, enabled = pop.hidden_count(), pop.enabled_count()
+        best = state.best_genome
+        if fitness.finite[champion] and (best is None or fitness.value[champion] > best.fitness):
+            best = pop.genome(champion, fitness=float(fitness.value[champion]))
+        info = {
+            "generation": generation,
+            "best_fitness": float(score[champion]) if fitness.finite.any() else float("nan"),
+            "mean_fitness": float(fitness.value[fitness.finite].mean()) if fitness.finite.any() else float("nan"),
+            "nonfinite_fitness": int(np.sum(~fitness.finite)),
+            "num_species": int(species.count),
+            "stagnant_species": int(stagnant.sum()),
+            "mean_hidden_nodes": float(hidden.mean()),
+            "mean_enabled_connections": float(enabled.mean()),
+            "best_hidden_nodes": int(hidden[champion]),
+            "best_enabled_connections": int(enabled[champion]),
+            "node_capacity": int(next_pop.node_capacity),
+            "conn_capacity": int(next_pop.conn_capacity),
+            "grown_nodes": counts.get("grown_nodes", 0),
+            "grown_conns": counts.get("grown_conns", 0),
+            "refused": counts.get("refused", 0),
+            "nodes_added": counts.get("node_added", 0),
+            "conns_added": counts.get("conn_added", 0),
+            "conn_add_no_pair": counts.get("conn_add_no_pair", 0),
+            "crossover_cycles": counts.get("crossover_cycles", 0),
+            "interspecies": counts.get("interspecies", 0),
+            "extinctions": counts.get("extinctions", 0),
+            "compatibility_threshold": float(threshold),
+            "eval_seconds": eval_seconds,
+            "reproduction_seconds": time.perf_counter() - start,
+        }
+        next_state = NEATState(c, generation + 1, next_pop, next_member, next_species, record, float(threshold),
+                               rng.bit_generator.state, best, state.history + (info,))
+        return next_state, info
+
+    def run(self, fitness_fn: Callable[[Any], Any], generations: int, fitness_threshold: float | None = None,
+            reporters: Sequence | None = None, *, seed: int = 0, state: NEATState | None = None) -> RunResult:
+        """Evolve for up to ``generations`` generations from ``init(seed)`` (or from ``state``).
+
+        ``fitness_fn(nets)`` gets the compiled networks of the whole population and returns a (P,) array.
+        Stops early once the best fitness of a generation reaches ``fitness_threshold``. ``reporters``
+        default to one ``StdOutReporter``; pass ``[]`` for silence.
+        """
+        from jaxneat.report import StdOutReporter
+
+        state = self.init(seed) if state is None else state
+        reporters = [StdOutReporter()] if reporters is None else list(reporters)
+        for reporter in reporters:
+            reporter.start(self, state)
+        solved = False
+        nets = None
+        for _ in range(generations):
+            start = time.perf_counter()
+            nets = self.networks(state, grow_from=nets)
+            fitness = np.asarray(fitness_fn(nets))
+            state, info = self.tell(state, fitness, eval_seconds=time.perf_counter() - start)
+            for reporter in reporters:
+                reporter.generation(self, state, info)
+            if fitness_threshold is not None and info["best_fitness"] >= fitness_threshold:
+                solved = True
+                break
+        result = RunResult(state.best_genome, state, state.history, solved)
+        for reporter in reporters:
+            reporter.end(self, result)
+        return result
+
+
+def check_fitness(fitness, size: int) -> np.ndarray:
+    """The fitness as a float64 (P,) array; errors for a wrong shape or a non-numeric dtype."""
+    array = np.asarray(fitness)
+    if array.dtype == np.bool_ or not (np.issubdtype(array.dtype, np.floating)
+                                       or np.issubdtype(array.dtype, np.integer)):
+        raise TypeError(f"fitness: expected a real-valued (float or int) array, got dtype {array.dtype}")
+    if array.shape != (size,):
+        raise ValueError(f"fitness: expected shape ({size},) (one value per genome), got {array.shape}")
+    return array.astype(np.float64)
+
+
+def replace_parameters(state: NEATState, genomes, conn_weight=None, node_bias=None,
+                       node_response=None) -> NEATState:
+    """A state whose genomes ``genomes`` (indices) carry new parameters, e.g. refined by gradient descent.
+
+    Each given array has shape (len(genomes), C) or (len(genomes), N) in the population's slot order (as the
+    network's parameter arrays are); values in empty slots are ignored. The topology is unchanged.
+    """
+    genomes = np.asarray(genomes)
+    pop = state.population.copy()
+    for name, value, valid in (("conn_weight", conn_weight, pop.conn_valid),
+                               ("node_bias", node_bias, pop.node_valid),
+                               ("node_response", node_response, pop.node_valid)):
+        if value is None:
+            continue
+        value = np.asarray(value, np.float32)
+        target = getattr(pop, name)
+        if value.shape != (genomes.size, target.shape[1]):
+            raise ValueError(f"{name}: expected shape ({genomes.size}, {target.shape[1]}), got {value.shape}")
+        if not np.isfinite(value[valid[genomes]]).all():
+            raise ValueError(f"{name}: non-finite values in valid slots")
+        target[genomes] = np.where(valid[genomes], value, 0.0)
+    return dataclasses.replace(state, population=pop)

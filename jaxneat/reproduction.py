@@ -1,0 +1,129 @@
+"""One generation of NEAT reproduction over the whole population (Stanley & Miikkulainen 2002, 3.3 and 4.1).
+
+Explicit fitness sharing: a genome's adjusted fitness is its (offset) fitness divided by its species' size,
+and every species gets offspring in proportion to the sum of its members' adjusted fitness (largest
+remainder rounding, so the population size stays exact). Stagnant species get none. Within a species the
+members are ranked by fitness; the best ``survival_threshold`` fraction (at least 2) may be parents; the best
+``elitism`` members of species with at least ``elitism_min_species_size`` members are copied unchanged;
+``mutate_only_prob`` of the other offspring are mutated copies of one parent, the rest are crossovers, whose
+second parent comes from another species with probability ``interspecies_mating_rate``. Every offspring that
+is not an elite is mutated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from jaxneat.config import NEATConfig
+from jaxneat.crossover import crossover
+from jaxneat.genome import Population
+from jaxneat.innovation import InnovationRecord
+from jaxneat.mutation import mutate
+
+
+@dataclasses.dataclass(frozen=True)
+class Fitness:
+    """A generation's fitness, cleaned: non-finite values are the worst and contribute nothing to sharing."""
+
+    value: np.ndarray  # (P,) float64, non-finite entries replaced by the worst finite value
+    finite: np.ndarray  # (P,) bool
+
+    @classmethod
+    def clean(cls, raw: np.ndarray) -> "Fitness":
+        finite = np.isfinite(raw)
+        worst = raw[finite].min() if finite.any() else 0.0
+        return cls(np.where(finite, raw, worst), finite)
+
+    @property
+    def score(self) -> np.ndarray:
+        """Fitness for ranking: non-finite genomes below every finite one."""
+        return np.where(self.finite, self.value, -np.inf)
+
+
+def adjusted_fitness(fitness: Fitness, member: np.ndarray, count: int, config: NEATConfig) -> np.ndarray:
+    """(P,) shared fitness: (fitness - offset) / species size; 0 for non-finite fitness."""
+    if config.fitness_offset == "zero":
+        if np.any(fitness.finite & (fitness.value < 0)):
+            raise ValueError("fitness: negative values with fitness_offset = 'zero' (sharing needs fitness "
+                             ">= 0); use fitness_offset = 'min' for fitness that can be negative")
+        offset = 0.0
+    else:
+        offset = fitness.value.min()
+    sizes = np.bincount(member, minlength=count)
+    return np.where(fitness.finite, fitness.value - offset, 0.0) / sizes[member]
+
+
+def allocate_offspring(shares: np.ndarray, sizes: np.ndarray, allowed: np.ndarray, total: int) -> np.ndarray:
+    """(k,) offspring per species, proportional to ``shares`` among ``allowed`` species, summing to
+    ``total`` (largest remainder; proportional to species size when every share is 0)."""
+    shares = np.where(allowed, shares, 0.0)
+    if shares.sum() <= 0:
+        shares = np.where(allowed, sizes, 0).astype(np.float64)
+    exact = total * shares / shares.sum()
+    offspring = np.floor(exact).astype(np.int64)
+    remainder = total - int(offspring.sum())
+    offspring[np.argsort(-(exact - offspring), kind="stable")[:remainder]] += 1
+    return offspring
+
+
+def _ranks(counts: np.ndarray) -> np.ndarray:
+    """0, 1, ..., counts[0]-1, 0, 1, ..., counts[1]-1, ...: the position of each item within its group."""
+    starts = np.cumsum(counts) - counts
+    return np.arange(int(counts.sum())) - np.repeat(starts, counts)
+
+
+def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: np.ndarray,
+              config: NEATConfig, rng: np.random.Generator, record: InnovationRecord,
+              counts: dict) -> tuple[Population, InnovationRecord]:
+    """The next generation: ``offspring[s]`` children of each species s, grouped by species (elites first)."""
+    k = len(offspring)
+    score = fitness.score
+    order = np.lexsort((-score, member))  # by species, best first (ties by genome index)
+    sizes = np.bincount(member, minlength=k)
+    starts = np.cumsum(sizes) - sizes
+    survivors = np.minimum(sizes, np.maximum(2, np.ceil(config.survival_threshold * sizes))).astype(np.int64)
+    elites = np.where(sizes >= config.elitism_min_species_size,
+                      np.minimum(np.minimum(config.elitism, sizes), offspring), 0)
+    children = offspring - elites
+
+    elite_species = np.repeat(np.arange(k), elites)
+    elite_parent = order[starts[elite_species] + _ranks(elites)]
+    species_of = np.repeat(np.arange(k), children)
+    m = species_of.size
+
+    def pick(species):
+        return order[starts[species] + (rng.random(species.size) * survivors[species]).astype(np.int64)]
+
+    mutate_only = rng.random(m) < config.mutate_only_prob
+    first = pick(species_of)
+    partner = pick(species_of)
+    interspecies = np.zeros(m, bool)
+    if k > 1:
+        elsewhere = (species_of + 1 + (rng.random(m) * (k - 1)).astype(np.int64)) % k
+        far_partner = pick(elsewhere)
+        interspecies = rng.random(m) < config.interspecies_mating_rate
+        partner = np.where(interspecies, far_partner, partner)
+    second_better = score[partner] > score[first]
+    fitter = np.where(second_better, partner, first)
+    other = np.where(second_better, first, partner)
+    union = (score[partner] == score[first]) & (partner != first)
+    crossing = ~mutate_only
+
+    # Output order: per species, elites then children.
+    out_starts = np.cumsum(offspring) - offspring
+    elite_rows = out_starts[elite_species] + _ranks(elites)
+    child_rows = out_starts[species_of] + elites[species_of] + _ranks(children)
+    source = np.empty(int(offspring.sum()), np.int64)
+    source[elite_rows] = elite_parent
+    source[child_rows] = np.where(crossing, fitter, first)
+    nxt = pop.take(source)
+    if crossing.any():
+        nxt = crossover(nxt, child_rows[crossing], pop, other[crossing], union[crossing], config, rng, counts)
+    mutated = np.ones(nxt.size, bool)
+    mutated[elite_rows] = False
+    nxt, record = mutate(nxt, mutated, config, rng, record, counts)
+    counts["crossovers"] = counts.get("crossovers", 0) + int(crossing.sum())
+    counts["interspecies"] = counts.get("interspecies", 0) + int(np.sum(crossing & interspecies))
+    return nxt, record

@@ -1,0 +1,239 @@
+"""Compatibility distance and speciation (Stanley & Miikkulainen 2002, section 3.3).
+
+delta = c1 E / N + c2 D / N + c3 W, with E excess and D disjoint genes, W the mean absolute weight difference
+of the matching genes and N the gene count of the larger genome (1 while it has fewer than
+``compatibility_normalize_min_genes`` genes). All valid genes count, enabled or not.
+
+Speciation: every genome joins the first species (in species order) whose representative, a random member of
+that species in the previous generation, lies within the threshold; otherwise it founds a new species. The
+distances to all representatives are computed at once; genomes that found new species are resolved in blocks
+of candidate founders, with one distance matrix per block.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from jaxneat.config import NEATConfig
+from jaxneat.genome import Population
+
+
+class _Reference:
+    """k reference genomes (species representatives) prepared for distances to many genomes.
+
+    Columns are the innovations present in the references only (a genome's other genes match nothing);
+    presence is held as bitsets, so counting matching genes is a popcount, free of BLAS threading.
+    """
+
+    def __init__(self, ref: Population, rows=None):
+        innovation, valid, weight = _genes(ref, rows)
+        self.innovations = np.unique(innovation[valid])
+        self.count = valid.sum(axis=1)
+        k, width = valid.shape[0], self.innovations.size
+        r, slot = np.nonzero(valid)
+        column = np.searchsorted(self.innovations, innovation[r, slot])
+        present = np.zeros((k, width), bool)
+        present[r, column] = True
+        self.present = present
+        self.bits = _bitsets(present)
+        self.weight = np.zeros((k, width), np.float32)
+        self.weight[r, column] = weight[r, slot]
+        self.cumulative = np.cumsum(present, axis=1)
+        self.last = np.where(self.count > 0, innovation[np.arange(k), np.maximum(self.count - 1, 0)], -1)
+
+    def columns(self, innovation: np.ndarray, valid: np.ndarray):
+        """Reference column of every gene (R, C) and whether the references know that innovation."""
+        if self.innovations.size == 0:
+            return np.zeros(innovation.shape, np.int64), np.zeros(innovation.shape, bool)
+        column = np.minimum(np.searchsorted(self.innovations, innovation), self.innovations.size - 1)
+        return column, valid & (self.innovations[column] == innovation)
+
+    def gene_distance(self, innovation, valid, column, known, config):
+        """(R, k) gene-count part c1 E / N + c2 D / N and the number of matching genes."""
+        n_genomes = valid.shape[0]
+        onehot = np.zeros((n_genomes, self.innovations.size), bool)
+        rows, slots = np.nonzero(known)
+        onehot[rows, column[rows, slots]] = True
+        matching = _common_bits(_bitsets(onehot), self.bits)
+        count = valid.sum(axis=1)
+        last = np.where(count > 0, innovation[np.arange(n_genomes), np.maximum(count - 1, 0)], -1)
+        # Genes of the genome beyond a reference's last innovation are excess (and vice versa). Rank every
+        # gene among the references' sorted last innovations and count per genome and rank.
+        k = self.last.size
+        order = np.argsort(self.last, kind="stable")
+        rank = np.searchsorted(self.last[order], innovation, side="left")  # references with last < gene
+        rank = np.where(valid, rank, k + 1)
+        histogram = np.bincount((np.arange(n_genomes)[:, None] * (k + 2) + rank).ravel(),
+                                minlength=n_genomes * (k + 2)).reshape(n_genomes, k + 2)
+        beyond = np.cumsum(histogram[:, k::-1], axis=1)[:, ::-1]  # beyond[:, j]: valid genes of rank >= j
+        excess = np.empty((n_genomes, k), np.int64)
+        excess[:, order] = beyond[:, 1:k + 1]
+        column_of_last = np.searchsorted(self.innovations, last, side="right") - 1
+        ref_up_to_last = np.where(column_of_last[:, None] >= 0, self.cumulative[:, column_of_last.clip(0)].T, 0)
+        excess = excess + (self.count[None, :] - ref_up_to_last)
+        disjoint = count[:, None] + self.count[None, :] - 2 * matching - excess
+        genes = np.maximum(count[:, None], self.count[None, :]).astype(np.float64)
+        genes = np.where(genes < config.compatibility_normalize_min_genes, 1.0, np.maximum(genes, 1.0))
+        distance = (config.compatibility_excess_coefficient * excess
+                    + config.compatibility_disjoint_coefficient * disjoint) / genes
+        return distance, matching
+
+    def mean_weight_difference(self, weight, column, known, genome, ref, matching):
+        """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
+        col = column[genome]
+        both = known[genome] & self.present[ref[:, None], col]
+        diff = np.abs(weight[genome] - self.weight[ref[:, None], col])
+        return np.where(both, diff, 0.0).sum(axis=1, dtype=np.float64) / np.maximum(matching, 1)
+
+
+def _genes(pop: Population, rows=None):
+    """(innovation, valid, weight) of the genomes ``rows`` (all by default), trimmed to the used slots."""
+    valid = pop.conn_valid if rows is None else pop.conn_valid[rows]
+    used = int(valid.sum(axis=1).max(initial=0))
+    if rows is None:
+        return pop.conn_innovation[:, :used], valid[:, :used], pop.conn_weight[:, :used]
+    return pop.conn_innovation[rows, :used], valid[:, :used], pop.conn_weight[rows, :used]
+
+
+def _bitsets(mask: np.ndarray) -> np.ndarray:
+    """(R, W) bool -> (R, ceil(W / 64)) uint64 bitsets."""
+    words = max(1, -(-mask.shape[1] // 64))
+    padded = np.zeros((mask.shape[0], 64 * words), bool)
+    padded[:, :mask.shape[1]] = mask
+    return np.packbits(padded, axis=1, bitorder="little").view(np.uint64)
+
+
+def _common_bits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(R, k) number of common set bits of every row pair, in row chunks to bound the temporary."""
+    out = np.empty((a.shape[0], b.shape[0]), np.int64)
+    step = max(1, (1 << 21) // max(1, b.shape[0] * b.shape[1]))
+    for start in range(0, a.shape[0], step):
+        out[start:start + step] = np.bitwise_count(a[start:start + step, None, :] & b[None]).sum(axis=-1)
+    return out
+
+
+def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
+    """(len(a), len(b)) compatibility distances between every genome of ``a`` and every genome of ``b``."""
+    ref = _Reference(b)
+    innovation, valid, weight = _genes(a)
+    column, known = ref.columns(innovation, valid)
+    distance, matching = ref.gene_distance(innovation, valid, column, known, config)
+    genome, other = np.nonzero(matching > 0)
+    distance[genome, other] += config.compatibility_weight_coefficient * ref.mean_weight_difference(
+        weight, column, known, genome, other, matching[genome, other])
+    return distance
+
+
+def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, threshold: float,
+                 config: NEATConfig) -> np.ndarray:
+    """For each genome ``rows[i]`` (every genome if None), the first reference within ``threshold``
+    (-1 if none).
+
+    The gene-count part is computed for all pairs; the weight term only for each genome's next candidate
+    (gene-count part below the threshold), round after round, so most pairs never need it.
+    """
+    innovation, valid, weight = _genes(pop, rows)
+    column, known = ref.columns(innovation, valid)
+    distance, matching = ref.gene_distance(innovation, valid, column, known, config)
+    candidate = distance < threshold
+    found = np.full(valid.shape[0], -1, np.int64)
+    if config.compatibility_weight_coefficient == 0:
+        has = candidate.any(axis=1)
+        found[has] = np.argmax(candidate[has], axis=1)
+        return found
+    active = np.flatnonzero(candidate.any(axis=1))
+    while active.size:
+        first = np.argmax(candidate[active], axis=1)
+        total = distance[active, first] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
+            weight, column, known, active, first, matching[active, first])
+        close = total < threshold
+        found[active[close]] = first[close]
+        far, far_first = active[~close], first[~close]
+        candidate[far, far_first] = False
+        active = far[candidate[far].any(axis=1)]
+    return found
+
+
+_FOUNDER_BLOCK = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class SpeciesSet:
+    """The species of the current generation (k species, in species order)."""
+
+    ids: np.ndarray  # (k,) int64, stable species ids
+    created: np.ndarray  # (k,) int64, generation the species was founded
+    last_improved: np.ndarray  # (k,) int64, last generation its fitness improved
+    best_fitness: np.ndarray  # (k,) float64, best species fitness so far (-inf before the first)
+    representatives: Population  # (k,) a random member of each species, for the next speciation
+    next_id: int
+
+    @property
+    def count(self) -> int:
+        return len(self.ids)
+
+    def take(self, index) -> "SpeciesSet":
+        return dataclasses.replace(self, ids=self.ids[index], created=self.created[index],
+                                   last_improved=self.last_improved[index],
+                                   best_fitness=self.best_fitness[index],
+                                   representatives=self.representatives.take(index))
+
+    @classmethod
+    def empty(cls, template: Population) -> "SpeciesSet":
+        none = np.zeros(0, np.int64)
+        return cls(none, none, none, np.zeros(0), template.take(none), 0)
+
+
+def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEATConfig,
+             rng: np.random.Generator, generation: int) -> tuple[np.ndarray, SpeciesSet]:
+    """Assign every genome of ``pop`` to a species; returns each genome's species index and the new set.
+
+    Species of ``species`` that receive no member disappear; the representatives of the returned set are
+    random members of this generation, for the next call.
+    """
+    member = np.full(pop.size, -1, np.int64)
+    if species.count:
+        member = first_within(pop, None, _Reference(species.representatives), threshold, config)
+    # Genomes that join no existing species found new ones, in genome order. The next block of up to
+    # _FOUNDER_BLOCK unassigned genomes is resolved among itself first (which of them found a species);
+    # then every unassigned genome joins the first of those founders within the threshold.
+    remaining = np.flatnonzero(member < 0)
+    founders = []
+    while remaining.size:
+        block = remaining[:_FOUNDER_BLOCK]
+        among = compatibility(pop.take(block), pop.take(block), config) < threshold
+        new_founders = []
+        for j in range(block.size):
+            if not any(among[j, f] for f in new_founders):
+                new_founders.append(j)
+        joined = first_within(pop, remaining, _Reference(pop, block[new_founders]), threshold, config)
+        member[remaining] = np.where(joined >= 0, species.count + len(founders) + joined, -1)
+        founders.extend(block[new_founders])
+        remaining = remaining[joined < 0]
+
+    n_new = len(founders)
+    sizes = np.bincount(member, minlength=species.count + n_new)
+    alive = np.flatnonzero(sizes > 0)
+    reindex = np.full(sizes.size, -1, np.int64)
+    reindex[alive] = np.arange(alive.size)
+    member = reindex[member]
+
+    # A random member of each species represents it in the next generation.
+    order = np.argsort(member, kind="stable")
+    sizes = sizes[alive]
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    representatives = order[starts + (rng.random(alive.size) * sizes).astype(np.int64)]
+
+    old = alive[alive < species.count]
+    new = np.arange(n_new, dtype=np.int64)
+    result = SpeciesSet(
+        ids=np.concatenate([species.ids[old], species.next_id + new]),
+        created=np.concatenate([species.created[old], np.full(n_new, generation, np.int64)]),
+        last_improved=np.concatenate([species.last_improved[old], np.full(n_new, generation, np.int64)]),
+        best_fitness=np.concatenate([species.best_fitness[old], np.full(n_new, -np.inf)]),
+        representatives=pop.take(representatives),
+        next_id=species.next_id + n_new,
+    )
+    return member, result

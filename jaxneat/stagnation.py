@@ -1,0 +1,40 @@
+"""Species stagnation (Stanley & Miikkulainen 2002, section 4.1): a species whose fitness has not improved for
+``max_stagnation`` generations may not reproduce, except the ``species_elitism`` best species.
+
+The species fitness is the best (``species_fitness_func = "max"``) or mean member fitness.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from jaxneat.config import NEATConfig
+from jaxneat.species import SpeciesSet
+
+
+def species_fitness(fitness: np.ndarray, member: np.ndarray, count: int, func: str) -> np.ndarray:
+    """(k,) fitness of each species from the members' (finite) fitness."""
+    if func == "max":
+        best = np.full(count, -np.inf)
+        np.maximum.at(best, member, fitness)
+        return best
+    return np.bincount(member, fitness, count) / np.maximum(np.bincount(member, minlength=count), 1)
+
+
+def update(species: SpeciesSet, fitness: np.ndarray, member: np.ndarray, generation: int,
+           config: NEATConfig) -> tuple[SpeciesSet, np.ndarray, np.ndarray]:
+    """Record this generation's species fitness; returns the updated set, the (k,) stagnant mask and the
+    species fitness. ``fitness`` must be finite (non-finite values already replaced by the worst)."""
+    value = species_fitness(fitness, member, species.count, config.species_fitness_func)
+    improved = value > species.best_fitness
+    species = dataclasses.replace(
+        species,
+        best_fitness=np.where(improved, value, species.best_fitness),
+        last_improved=np.where(improved, generation, species.last_improved),
+    )
+    stagnant = generation - species.last_improved >= config.max_stagnation
+    protected = np.argsort(-value, kind="stable")[:config.species_elitism]
+    stagnant[protected] = False
+    return species, stagnant, value

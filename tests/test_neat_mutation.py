@@ -1,0 +1,207 @@
+"""Mutations and historical markings: invariants after thousands of random mutations, add-node and
+add-connection semantics, capacity growth and refusal."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from jaxneat.config import NEATConfig
+from jaxneat.genome import NODE_HIDDEN, Population, minimal_population, validate
+from jaxneat.innovation import InnovationRecord
+from jaxneat.mutation import add_connections, add_nodes, mutate
+
+
+def config(**overrides):
+    return NEATConfig.preset("paper", num_inputs=3, num_outputs=2, **overrides)
+
+
+def start(size, c, node_capacity=8, conn_capacity=8, seed=0):
+    pop = minimal_population(size, c.num_inputs, c.num_outputs, c.bias_node, node_capacity, conn_capacity)
+    pop.conn_weight[pop.conn_valid] = np.random.default_rng(seed).normal(size=int(pop.conn_valid.sum()))
+    return pop, InnovationRecord.from_population(pop, next_node_id=c.num_fixed_nodes)
+
+
+def python_has_cycle(genome):
+    """Independent check: depth-first search over all connection genes of one genome."""
+    edges = {}
+    for a, b in zip(genome.conn_in.tolist(), genome.conn_out.tolist()):
+        edges.setdefault(a, []).append(b)
+    state = {}
+
+    def visit(n):
+        state[n] = 1
+        for m in edges.get(n, []):
+            if state.get(m) == 1 or (m not in state and visit(m)):
+                return True
+        state[n] = 2
+        return False
+
+    return any(n not in state and visit(n) for n in list(edges))
+
+
+def test_invariants_after_thousands_of_random_mutations():
+    c = config(node_add_prob=0.4, conn_add_prob=0.6, enabled_mutate_rate=0.05, weight_mutate_genome_prob=1.0)
+    pop, record = start(40, c)
+    rng = np.random.default_rng(1)
+    counts = {}
+    for _ in range(100):
+        pop, record = mutate(pop, np.ones(pop.size, bool), c, rng, record, counts)
+        validate(pop)
+    assert counts["node_added"] > 1000 and counts["conn_added"] > 1000
+    assert counts.get("grown_nodes", 0) >= 1 and counts.get("grown_conns", 0) >= 1
+    for i in range(pop.size):
+        assert not python_has_cycle(pop.genome(i))
+    # Every gene's innovation is the record's number for its (in, out) pair; ids below the counters.
+    valid = pop.conn_valid
+    keys = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid]
+    pos = np.searchsorted(record.pair_keys, keys)
+    assert np.array_equal(record.pair_keys[pos], keys)
+    assert np.array_equal(record.pair_innovations[pos], pop.conn_innovation[valid])
+    assert pop.conn_innovation[valid].max() < record.next_innovation
+    assert pop.node_id[pop.node_valid].max() < record.next_node_id
+    # Every node split of the record's connections created the recorded node (or a fresh re-split id).
+    assert np.all(np.diff(record.split_innovations) > 0)
+
+
+def test_innovation_record_reuses_numbers():
+    c = config()  # ids: inputs 0-2, bias 3, outputs 4-5; initial pairs (0..3) x (4, 5) -> innovations 0..7
+    _, record = start(1, c)
+    assert record.next_innovation == 8
+    innovations, record = record.connections(np.array([5, 0, 5, 1]), np.array([8, 7, 8, 4]))
+    # New pairs get consecutive numbers (in (in, out) order), repeats the same number, known pairs theirs.
+    assert innovations.tolist() == [9, 8, 9, 2] and record.next_innovation == 10
+    again, unchanged = record.connections(np.array([5]), np.array([8]))
+    assert again.tolist() == [9] and unchanged.next_innovation == 10
+    nodes, record = record.split_node_ids(np.array([2, 9, 2]))
+    assert nodes.tolist() == [6, 7, 6] and record.next_node_id == 8
+    same, _ = record.split_node_ids(np.array([9]))
+    assert same.tolist() == [7]
+    fresh, record = record.fresh_node_ids(2)
+    assert fresh.tolist() == [8, 9] and record.next_node_id == 10
+    assert InnovationRecord.from_arrays(record.to_arrays()) == record
+
+
+def test_add_node_splits_a_connection():
+    c = config()
+    pop, record = start(3, c)
+    before = pop.copy()
+    pop, record = add_nodes(pop, np.ones(3, bool), c, np.random.default_rng(0), record, {})
+    validate(pop)
+    new_ids = set()
+    for i in range(3):
+        g, old = pop.genome(i), before.genome(i)
+        hidden = g.node_id[g.node_kind == NODE_HIDDEN]
+        assert hidden.size == 1
+        n = hidden[0]
+        new_ids.add(int(n))
+        into, out_of = np.flatnonzero(g.conn_out == n), np.flatnonzero(g.conn_in == n)
+        assert into.size == 1 and out_of.size == 1
+        a, b = g.conn_in[into[0]], g.conn_out[out_of[0]]
+        split = np.flatnonzero((old.conn_in == a) & (old.conn_out == b))[0]
+        after = np.flatnonzero((g.conn_in == a) & (g.conn_out == b))[0]
+        assert old.conn_enabled[split] and not g.conn_enabled[after]
+        assert g.conn_weight[into[0]] == 1.0 and g.conn_weight[out_of[0]] == old.conn_weight[split]
+        assert g.conn_enabled[into[0]] and g.conn_enabled[out_of[0]]
+
+
+def test_same_split_in_one_generation_gets_the_same_node_id_and_innovations():
+    c = config()
+    pop, record = start(2, c)
+    pop.conn_enabled[:, 1:] = False  # only connection 0 can be split
+    pop, record = add_nodes(pop, np.ones(2, bool), c, np.random.default_rng(0), record, {})
+    assert np.array_equal(pop.node_id[0], pop.node_id[1])
+    assert np.array_equal(pop.conn_innovation[0], pop.conn_innovation[1])
+
+
+def test_resplitting_a_reenabled_connection_gets_a_fresh_node():
+    c = config()
+    pop, record = start(1, c)
+    pop.conn_enabled[:, 1:] = False
+    pop, record = add_nodes(pop, np.ones(1, bool), c, np.random.default_rng(0), record, {})
+    pop.conn_enabled[0, 0] = True  # re-enable the split connection (innovation 0), disable the rest
+    pop.conn_enabled[0, 1:] = False
+    pop, record = add_nodes(pop, np.ones(1, bool), c, np.random.default_rng(0), record, {})
+    validate(pop)
+    assert np.sum(pop.node_valid[0] & (pop.node_kind[0] == NODE_HIDDEN)) == 2
+
+
+def test_add_connection_only_new_acyclic_pairs_and_counts_full_genomes():
+    c = config()
+    pop, record = start(1, c, node_capacity=8, conn_capacity=32)
+    counts = {}
+    rng = np.random.default_rng(0)
+    for _ in range(8):  # split a few connections to get hidden nodes
+        pop, record = add_nodes(pop, np.ones(1, bool), c, rng, record, counts)
+    added = 0
+    while counts.get("conn_add_no_pair", 0) == 0:
+        pop, record = add_connections(pop, np.ones(1, bool), c, rng, record, counts)
+        validate(pop)
+        added += 1
+        assert added < 200
+    g = pop.genome(0)
+    assert not python_has_cycle(g)
+    # Saturated: every remaining pair either exists, closes a cycle or ends in an input/bias node.
+    ids = g.node_id.tolist()
+    targets = [n for n, k in zip(ids, g.node_kind) if k >= NODE_HIDDEN]
+    existing = set(zip(g.conn_in.tolist(), g.conn_out.tolist()))
+    for u in ids:
+        for v in targets:
+            if u != v and (u, v) not in existing:
+                probe = dataclasses.replace(g, conn_in=np.append(g.conn_in, u), conn_out=np.append(g.conn_out, v))
+                assert python_has_cycle(probe)
+
+
+def test_capacity_grows_to_the_next_power_of_two():
+    c = config()
+    pop, record = start(4, c, node_capacity=6, conn_capacity=8)  # 8 of 8 connection slots used
+    counts = {}
+    pop, record = add_nodes(pop, np.array([True, False, False, False]), c, np.random.default_rng(0), record,
+                            counts)
+    assert (pop.node_capacity, pop.conn_capacity) == (8, 16)
+    assert counts["grown_nodes"] == 1 and counts["grown_conns"] == 1 and counts["node_added"] == 1
+    validate(pop)
+
+
+def test_capacity_limit_refuses_and_counts():
+    c = config(max_node_capacity=6, max_conn_capacity=8)
+    pop, record = start(2, c, node_capacity=6, conn_capacity=8)
+    counts = {}
+    before = pop.copy()
+    pop, record = add_nodes(pop, np.ones(2, bool), c, np.random.default_rng(0), record, counts)
+    assert counts["refused"] == 2 and counts.get("node_added", 0) == 0
+    assert (pop.node_capacity, pop.conn_capacity) == (6, 8)
+    assert all(np.array_equal(a, b) for a, b in zip(pop.arrays().values(), before.arrays().values()))
+
+
+def test_validate_catches_violations():
+    c = config()
+    pop, _ = start(2, c)
+    bad = pop.copy()
+    bad.conn_innovation[1, :2] = bad.conn_innovation[1, 1::-1]
+    with pytest.raises(ValueError, match="genome 1: innovation numbers not strictly increasing"):
+        validate(bad)
+    bad = pop.copy()
+    bad.conn_out[0, 0] = 0  # into an input
+    with pytest.raises(ValueError, match="genome 0"):
+        validate(bad)
+    cyclic = Population.from_genomes([pop.genome(0)], node_capacity=8, conn_capacity=16)
+    with pytest.raises(ValueError, match="genome 0: the connections contain a cycle"):
+        validate(_with_cycle(cyclic))
+
+
+def _with_cycle(pop):
+    """Two hidden nodes feeding each other."""
+    pop = pop.copy()
+    n = int(pop.node_count[0])
+    pop.node_id[0, n:n + 2] = [10, 11]
+    pop.node_kind[0, n:n + 2] = NODE_HIDDEN
+    pop.node_response[0, n:n + 2] = 1.0
+    pop.node_valid[0, n:n + 2] = True
+    c = int(pop.conn_count[0])
+    pop.conn_in[0, c:c + 2] = [10, 11]
+    pop.conn_out[0, c:c + 2] = [11, 10]
+    pop.conn_innovation[0, c:c + 2] = [100, 101]
+    pop.conn_enabled[0, c:c + 2] = True
+    pop.conn_valid[0, c:c + 2] = True
+    return pop
