@@ -1,0 +1,232 @@
+"""The paper's control model, Algorithm 1 (MSAP, "Musculor-Skeletal Arm Position"), as a vectorised closed loop.
+
+Each control step (50 ms of physics with the excitation held, `jaxarm.control_step`):
+
+1. observe the arm: joint angles and velocities, activations, normalised fibre lengths and velocities, the
+   hand and the target (`Observation`);
+2. if the hand-target distance is below epsilon the joint rotation is zero, otherwise the Position-Angle
+   policy gives it: `dtheta = position_angle(obs)` (rad, (3,));
+3. the Angle-Activation policy gives the excitations: `excitation = angle_activation(obs, dtheta)` ((9,),
+   clipped to [0, 1] by the arm);
+4. the arm advances one control step.
+
+A policy is a `Policy`: a pure function `apply(config, params, obs, *args)` plus its static `config`
+(hashable, part of the compiled code's identity) and its `params` (a pytree of arrays: network weights,
+gains). Any of these plug in: the damped least-squares map and the classical PD + static-optimisation stage
+(`experiments.reference`), NEAT networks (`network_policy` below, through `jaxneat.network.forward` and the
+scaling of `experiments.features`), or any user function (an optax-trained MLP: `Policy(apply, None, weights)`).
+
+`run_reaches` runs n targets at once (vmap over targets, one `lax.scan` over steps, one compilation per
+shape and policy structure); `run_reaches_population` also maps over a population of policy parameters
+(e.g. every genome of a NEAT generation), so a closed-loop fitness of a whole population is one call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+import jaxarm
+from jaxneat.network import forward
+
+DEFAULT_EPSILON_M = 0.002  # MSAP stop radius (the issue's default): no rotation is commanded inside it
+DEFAULT_STEPS = 60  # control steps of a reach (3 s at 50 ms)
+
+
+class Observation(NamedTuple):
+    """What the controllers may see at the start of a control step (one arm; SI units).
+
+    theta (3,) rad, omega (3,) rad/s, activation (9,) in [0, 1], fiber_length (9,) l_M / l_opt,
+    fiber_velocity (9,) v_M / v_max (negative = shortening), hand (2,) m, target (2,) m,
+    target_rel (2,) = target - hand in m (the paper's range sensor), previous_excitation (9,) (zeros at the
+    first step).
+    """
+
+    theta: jax.Array
+    omega: jax.Array
+    activation: jax.Array
+    fiber_length: jax.Array
+    fiber_velocity: jax.Array
+    hand: jax.Array
+    target: jax.Array
+    target_rel: jax.Array
+    previous_excitation: jax.Array
+
+
+def observe(p, state: jaxarm.ArmState, target, previous_excitation=None) -> Observation:
+    """The `Observation` of one arm in `state` reaching for `target` (2,) m."""
+    l_norm, v_norm = jaxarm.fiber_state(p, state.theta, state.omega)
+    hand = jaxarm.endpoint(p, state.theta)
+    target = jnp.asarray(target, p.dtype)
+    previous = jnp.zeros(9, p.dtype) if previous_excitation is None else previous_excitation
+    return Observation(state.theta, state.omega, state.activation, l_norm, v_norm, hand, target,
+                       target - hand, previous)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["params"], meta_fields=["apply", "config"])
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """A controller stage: `apply(config, params, obs, *args)`.
+
+    Position-Angle stage: `apply(config, params, obs) -> dtheta (3,)` in rad.
+    Angle-Activation stage: `apply(config, params, obs, dtheta) -> excitation (9,)` in [0, 1].
+
+    `apply` should be a module-level function and `config` a hashable value (a frozen dataclass, a tuple,
+    None): both are static, so equal ones reuse the compiled loop. `params` is a pytree of arrays; in
+    `run_reaches_population` its leaves carry a leading population axis.
+    """
+
+    apply: Callable
+    config: Any
+    params: Any
+
+    def __call__(self, obs: Observation, *args):
+        return self.apply(self.config, self.params, obs, *args)
+
+
+class Trajectory(NamedTuple):
+    """A batch of reaches, every field with a leading time axis T (one entry per control step, the state
+    *after* the step), then the batch axes (targets n; population P before n in population runs).
+
+    theta (T, ..., 3) rad, omega (T, ..., 3) rad/s, activation (T, ..., 9), hand (T, ..., 2) m,
+    error_m (T, ...) hand-target distance, speed_mps (T, ...) hand speed |J omega|,
+    dtheta (T, ..., 3) rad and excitation (T, ..., 9): the commands applied during the step (computed from
+    the state before it); commanded (T, ...) bool: the distance was >= epsilon, so the Position-Angle policy
+    was used. The start state is not included (it is the caller's `start_state`).
+    """
+
+    theta: jax.Array
+    omega: jax.Array
+    activation: jax.Array
+    hand: jax.Array
+    error_m: jax.Array
+    speed_mps: jax.Array
+    dtheta: jax.Array
+    excitation: jax.Array
+    commanded: jax.Array
+
+
+def _reach(p, position_angle, angle_activation, start, target, steps, epsilon_m):
+    """One reach; fields (steps, ...)."""
+
+    def control(carry, _):
+        state, previous = carry
+        obs = observe(p, state, target, previous)
+        distance = jnp.linalg.norm(obs.target_rel)
+        commanded = distance >= epsilon_m
+        dtheta = jnp.where(commanded, position_angle(obs), 0.0)
+        excitation = jnp.clip(angle_activation(obs, dtheta), 0.0, 1.0)
+        new = jaxarm.control_step(p, state, excitation)
+        hand = jaxarm.endpoint(p, new.theta)
+        speed = jnp.linalg.norm(jaxarm.endpoint_jacobian(p, new.theta) @ new.omega)
+        record = Trajectory(new.theta, new.omega, new.activation, hand, jnp.linalg.norm(target - hand), speed,
+                            dtheta, excitation, commanded)
+        return (new, excitation), record
+
+    return jax.lax.scan(control, (start, jnp.zeros(9, p.dtype)), None, length=steps)[1]
+
+
+def _check(p, start_state, targets, steps, epsilon_m):
+    targets = jnp.asarray(targets, p.dtype)
+    if targets.ndim != 2 or targets.shape[1] != 2 or targets.shape[0] < 1:
+        raise ValueError(f"targets must have shape (n, 2) with n >= 1, got {targets.shape}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    if not (isinstance(epsilon_m, (int, float)) and math.isfinite(epsilon_m) and epsilon_m >= 0):
+        raise ValueError(f"epsilon_m must be a finite number >= 0, got {epsilon_m!r}")
+    n = targets.shape[0]
+    start = jaxarm.ArmState(*(jnp.asarray(x, p.dtype) for x in start_state))
+    sizes = (3, 3, 9)
+    if all(x.shape == (k,) for x, k in zip(start, sizes)):
+        # one start for every target: broadcast, so both forms share one compiled loop
+        start = jaxarm.ArmState(*(jnp.broadcast_to(x, (n, k)) for x, k in zip(start, sizes)))
+    elif not all(x.shape == (n, k) for x, k in zip(start, sizes)):
+        raise ValueError(f"start_state fields must have shapes (3,), (3,), (9,) (one start for every target) or "
+                         f"({n}, 3), ({n}, 3), ({n}, 9) (one per target), got "
+                         f"{tuple(x.shape for x in start)}")
+    return start, targets
+
+
+@functools.partial(jax.jit, static_argnames=("steps",))
+def _run(p, position_angle, angle_activation, start, targets, steps, epsilon_m):
+    reach = functools.partial(_reach, p, position_angle, angle_activation, steps=steps, epsilon_m=epsilon_m)
+    return jax.vmap(reach, out_axes=1)(start, targets)
+
+
+def run_reaches(p, position_angle: Policy, angle_activation: Policy, start_state, targets,
+                steps: int = DEFAULT_STEPS, epsilon_m: float = DEFAULT_EPSILON_M) -> Trajectory:
+    """Algorithm 1 (MSAP) for every target at once: a `Trajectory` with fields (steps, n, ...).
+
+    p: `jaxarm.ArmParams`. position_angle, angle_activation: `Policy` stages (module docstring).
+    start_state: a `jaxarm.ArmState`, one for all targets (fields (3,), (3,), (9,)) or one per target
+    (fields (n, 3), (n, 3), (n, 9)). targets (n, 2) in m, in the frame of `jaxarm.endpoint`.
+    steps: control steps of `p.control_interval_s` each. epsilon_m: MSAP stop radius in m.
+    Compiled once per (shapes, steps, policy structure); epsilon_m and all parameters are traced.
+    """
+    start, targets = _check(p, start_state, targets, steps, epsilon_m)
+    return _run(p, position_angle, angle_activation, start, targets, steps, jnp.asarray(epsilon_m, p.dtype))
+
+
+@functools.partial(jax.jit, static_argnames=("steps", "axes"))
+def _run_population(p, position_angle, angle_activation, start, targets, steps, epsilon_m, axes):
+    def one(pa_params, aa_params):
+        pa = dataclasses.replace(position_angle, params=pa_params)
+        aa = dataclasses.replace(angle_activation, params=aa_params)
+        reach = functools.partial(_reach, p, pa, aa, steps=steps, epsilon_m=epsilon_m)
+        return jax.vmap(reach, out_axes=1)(start, targets)
+
+    return jax.vmap(one, in_axes=axes, out_axes=1)(position_angle.params, angle_activation.params)
+
+
+def run_reaches_population(p, position_angle: Policy, angle_activation: Policy, start_state, targets,
+                           steps: int = DEFAULT_STEPS, epsilon_m: float = DEFAULT_EPSILON_M,
+                           population: str = "angle_activation") -> Trajectory:
+    """`run_reaches` for every member of a population of policies: fields (steps, P, n, ...).
+
+    population: which stage's `params` carry the leading population axis P: "position_angle",
+    "angle_activation" or "both" (then both have the same P). Every member runs all n targets.
+    """
+    axes = {"position_angle": (0, None), "angle_activation": (None, 0), "both": (0, 0)}
+    if population not in axes:
+        raise ValueError(f"population must be one of {', '.join(axes)}, got {population!r}")
+    start, targets = _check(p, start_state, targets, steps, epsilon_m)
+    return _run_population(p, position_angle, angle_activation, start, targets, steps,
+                           jnp.asarray(epsilon_m, p.dtype), axes[population])
+
+
+# ---------------------------------------------------------------------------------------------------------
+# NEAT networks as policies
+# ---------------------------------------------------------------------------------------------------------
+
+
+def _network_position_angle(features, net, obs):
+    return features.decode(forward(net, features.encode(obs)))
+
+
+def _network_angle_activation(features, net, obs, dtheta):
+    return features.decode(forward(net, features.encode(obs, dtheta)))
+
+
+def network_policy(net, features) -> Policy:
+    """A NEAT network (`jaxneat.network.Networks` of one genome, or of P genomes for
+    `run_reaches_population`) as a policy stage, with the input/output scaling `features`
+    (`experiments.features.PositionAngleFeatures` or `AngleActivationFeatures`)."""
+    from experiments.features import AngleActivationFeatures, PositionAngleFeatures
+
+    if isinstance(features, PositionAngleFeatures):
+        apply = _network_position_angle
+    elif isinstance(features, AngleActivationFeatures):
+        apply = _network_angle_activation
+    else:
+        raise TypeError(f"features must be PositionAngleFeatures or AngleActivationFeatures, "
+                        f"got {type(features).__name__}")
+    if net.num_inputs != features.num_inputs or net.num_outputs != features.num_outputs:
+        raise ValueError(f"network has {net.num_inputs} inputs and {net.num_outputs} outputs; the features "
+                         f"need {features.num_inputs} and {features.num_outputs}")
+    return Policy(apply, features, net)

@@ -1,0 +1,408 @@
+"""Training sets of the two neurocontrollers (paper section III.A-B, Table I) and the working design.
+
+Every builder is a deterministic function of its keyword parameters (seed included) and returns a
+`Dataset`: inputs (S, I) and targets (S, O) in physical units (rad, m, l_opt, v_max, excitations), and
+`meta`, a JSON-serialisable dict of every parameter that made it plus the column layout
+(meta["input_blocks"], meta["output_block"]; block names and sizes in `experiments.features.BLOCK_SIZES`).
+The network scaling is applied later, by `experiments.features`.
+
+- `position_angle_paper` (III.A, Fig. 5): 31 targets spread over the reach space (farthest-point sampling,
+  `jaxarm.spread_targets`), a 200-step track from the initial posture towards each (6,200 samples). The
+  paper "randomly gives joint rotations between [-5, +5] degrees"; here each applied rotation is the damped
+  least-squares step (`experiments.reference.dls_step`, max |step| 5 deg) plus Gaussian noise
+  (noise_deg), clipped to +-5 deg and to the range of motion; the label is the clean DLS step at the
+  sample's posture (so the net learns a single-valued map, not the noise). Inputs theta (3), target_rel =
+  target - hand (2); outputs dtheta (3) rad. Tracks are kinematic (the paper builds this set "by forward
+  kinematics"); the arm's dynamics only enter the Angle-Activation sets.
+- `angle_activation_paper` (III.B): each muscle's "max" is calibrated so that one control step from rest
+  rotates its most-moved joint by 5 deg (`calibrate_max_excitation`); the excitations are all
+  3^9 = 19,683 combinations of {0, 0.5, 1} x max (the paper misprints 72171). What the paper leaves open,
+  and the choice here: each combination is applied for one control step (50 ms, excitation held) to a
+  state spread over the workspace (states="workspace": theta uniform in the middle range_fraction of the
+  range of motion, omega uniform in +-max_speed_rad_s with a near_rest_fraction of the samples scaled by
+  near_rest_scale, activation uniform in [0, max]); states="rest" is the literal reading (every
+  combination at the reference posture, at rest, a = 0). Recorded from the full dynamics: fibre lengths
+  and velocities at the start of the step and the resulting rotation of all three joints. Inputs
+  fiber_length, fiber_velocity, dtheta (21; more blocks on request); outputs the nine excitations.
+- `angle_activation_working` (the design that works, reach_design.md §3-5): stabilising, single-valued
+  labels from the classical PD + static-optimisation stage (`experiments.reference.classical_activation`)
+  evaluated at sampled states and commands. States: n_random drawn as above plus n_loop visited by the
+  reference controller reaching random targets from random starts (where the closed loop goes).
+  Commands: a dls_fraction of DLS steps towards random reachable targets, the rest uniform in the
+  +-max_step box, of which a small_fraction is scaled by small_scale (small commands near the target are
+  where the final millimetres come from). Inputs: every Angle-Activation block (theta, omega, activation,
+  previous_excitation, fiber_length, fiber_velocity, dtheta: 45 columns), so any input design can be
+  trained on the same set; outputs the teacher's nine excitations.
+- `position_activation` (Table I): n_targets targets spread over the reach space; inputs the target (x, y)
+  in m; outputs the nine activations that hold the hand there: the static optimisation of the reference
+  controller at the posture that reaches the target, at rest (desired torque zero, so the activations
+  cancel the passive muscle torques), with a co-contraction floor activation_floor (default 0.05: without
+  gravity a floor of 0 gives all-zero activations at most postures, nothing to learn).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import pathlib
+import tempfile
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxarm
+from experiments import reference
+from experiments.control import observe, run_reaches
+from experiments.features import AA_INPUT_BLOCKS, BLOCK_SIZES, PAPER_AA_INPUTS, block_columns
+
+FORMAT_VERSION = 1
+
+
+class Dataset(NamedTuple):
+    """inputs (S, I) float32, targets (S, O) float32, meta: JSON-serialisable dict (module docstring)."""
+
+    inputs: np.ndarray
+    targets: np.ndarray
+    meta: dict
+
+    @property
+    def size(self) -> int:
+        return int(self.inputs.shape[0])
+
+    def save(self, path) -> tuple[pathlib.Path, pathlib.Path]:
+        """Write `<path>.npz` (inputs, targets) and `<path>.json` (meta), each atomically; returns both paths.
+
+        A ".npz" or ".json" suffix of `path` is ignored. No pickle: `load` reads them with
+        allow_pickle=False.
+        """
+        base = _base(path)
+        _check(self)
+        text = json.dumps(self.meta, indent=1, sort_keys=True, allow_nan=False)
+        npz, meta = base.with_suffix(".npz"), base.with_suffix(".json")
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write(npz, lambda f: np.savez(f, inputs=self.inputs, targets=self.targets))
+        _atomic_write(meta, lambda f: f.write(text.encode()))
+        return npz, meta
+
+    @staticmethod
+    def load(path) -> "Dataset":
+        """Read a dataset written by `save` (the same `path`), checking shapes against its meta."""
+        base = _base(path)
+        with open(base.with_suffix(".json")) as f:
+            meta = json.load(f)
+        with np.load(base.with_suffix(".npz"), allow_pickle=False) as data:
+            dataset = Dataset(data["inputs"], data["targets"], meta)
+        _check(dataset)
+        return dataset
+
+
+def _base(path):
+    path = pathlib.Path(path)
+    return path.with_suffix("") if path.suffix in (".npz", ".json") else path
+
+
+def _atomic_write(path, write):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _check(dataset):
+    meta = dataset.meta
+    for key in ("kind", "input_blocks", "output_block", "num_samples"):
+        if key not in meta:
+            raise ValueError(f"dataset meta lacks {key!r}")
+    inputs, targets = dataset.inputs, dataset.targets
+    width = sum(BLOCK_SIZES[b] for b in block_columns(meta["input_blocks"]))
+    if inputs.dtype != np.float32 or targets.dtype != np.float32:
+        raise ValueError(f"inputs and targets must be float32, got {inputs.dtype} and {targets.dtype}")
+    if inputs.shape != (meta["num_samples"], width):
+        raise ValueError(f"inputs have shape {inputs.shape}, meta says ({meta['num_samples']}, {width})")
+    if targets.shape != (meta["num_samples"], BLOCK_SIZES[meta["output_block"]]):
+        raise ValueError(f"targets have shape {targets.shape}, meta says ({meta['num_samples']}, "
+                         f"{BLOCK_SIZES[meta['output_block']]})")
+    bad = ~(np.all(np.isfinite(inputs), axis=1) & np.all(np.isfinite(targets), axis=1))
+    if bad.any():
+        raise ValueError(f"{int(bad.sum())} samples of the {meta['kind']} dataset are not finite "
+                         f"(first: {int(np.argmax(bad))})")
+
+
+def _arm_meta(p):
+    return {"integrator": p.integrator, "substeps": int(p.substeps), "physics_dt_s": float(p.physics_dt_s),
+            "dtype": str(np.dtype(p.dtype)),
+            "reference_posture_rad": np.asarray(p.reference_posture_rad, np.float64).tolist()}
+
+
+def _make(kind, blocks, output_block, inputs, targets, params, p):
+    inputs = np.asarray(jnp.concatenate([jnp.asarray(inputs[b], jnp.float32) for b in blocks], axis=-1))
+    targets = np.asarray(targets, np.float32)
+    meta = {"kind": kind, "format_version": FORMAT_VERSION, "input_blocks": list(blocks),
+            "output_block": output_block, "num_samples": int(inputs.shape[0]), "params": params,
+            "arm": _arm_meta(p)}
+    dataset = Dataset(inputs, targets, meta)
+    _check(dataset)
+    json.dumps(meta, allow_nan=False)
+    return dataset
+
+
+def _check_positive_int(name, value, minimum=1):
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_fraction(name, value, open_zero=False):
+    if not (isinstance(value, (int, float)) and (0.0 < value if open_zero else 0.0 <= value) and value <= 1.0):
+        raise ValueError(f"{name} must be in {'(0' if open_zero else '[0'}, 1], got {value!r}")
+
+
+def _check_blocks(input_blocks):
+    bad = [b for b in input_blocks if b not in AA_INPUT_BLOCKS]
+    if bad or not input_blocks:
+        raise ValueError(f"input_blocks must be names from {AA_INPUT_BLOCKS}, got {list(input_blocks)}")
+    return tuple(input_blocks)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Position-Angle (paper III.A)
+# ---------------------------------------------------------------------------------------------------------
+
+
+def position_angle_paper(p, *, n_targets=31, steps=200, max_step_deg=5.0, damping_m=reference.DLS_DAMPING_M,
+                         noise_deg=1.0, range_fraction=0.7, start_theta_rad=None, seed=0) -> Dataset:
+    """The paper's Position-Angle set: n_targets x steps samples (module docstring).
+
+    start_theta_rad: the initial posture of every track (default: the reference posture). Targets:
+    `jaxarm.spread_targets(p, n_targets, range_fraction, seed)`; noise: N(0, noise_deg) per joint and step.
+    """
+    _check_positive_int("n_targets", n_targets)
+    _check_positive_int("steps", steps)
+    _check_fraction("range_fraction", range_fraction, open_zero=True)
+    if not max_step_deg > 0 or not noise_deg >= 0:
+        raise ValueError(f"max_step_deg must be > 0 and noise_deg >= 0, got {max_step_deg}, {noise_deg}")
+    targets, _ = jaxarm.spread_targets(p, n_targets, range_fraction, seed)
+    start = p.reference_posture_rad if start_theta_rad is None else jnp.asarray(start_theta_rad, p.dtype)
+    max_step = math.radians(max_step_deg)
+    noise = math.radians(noise_deg) * jax.random.normal(jax.random.PRNGKey(seed), (n_targets, steps, 3), p.dtype)
+    lower, upper = jaxarm.joint_limits(p)
+
+    def track(target, track_noise):
+        def one(theta, step_noise):
+            label = reference.dls_step(p, theta, target, max_step, damping_m)
+            applied = jnp.clip(label + step_noise, -max_step, max_step)
+            sample = (theta, target - jaxarm.endpoint(p, theta), label)
+            return jnp.clip(theta + applied, lower, upper), sample
+
+        return jax.lax.scan(one, start, track_noise)[1]
+
+    theta, rel, labels = jax.jit(jax.vmap(track))(targets, noise)
+    params = dict(n_targets=n_targets, steps=steps, max_step_deg=float(max_step_deg), damping_m=float(damping_m),
+                  noise_deg=float(noise_deg), range_fraction=float(range_fraction),
+                  start_theta_rad=np.asarray(start, np.float64).tolist(), seed=int(seed),
+                  targets_m=np.asarray(targets, np.float64).tolist())
+    return _make("position_angle_paper", ("theta", "target_rel"), "dtheta",
+                 {"theta": theta.reshape(-1, 3), "target_rel": rel.reshape(-1, 2)}, labels.reshape(-1, 3), params, p)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Angle-Activation (paper III.B and the working design)
+# ---------------------------------------------------------------------------------------------------------
+
+
+def calibrate_max_excitation(p, max_step_deg=5.0, iterations=30, state=None):
+    """Per-muscle "max" excitation (9,) (paper III.B): the excitation of that muscle alone that rotates the
+    joint it moves most by max_step_deg in one control step, from `state` (default: rest at the reference
+    posture, a = 0), by bisection on [0, 1] (1 if even full excitation rotates less)."""
+    state = jaxarm.rest_state(p) if state is None else state
+    target = math.radians(max_step_deg)
+
+    def rotation(muscle, level):
+        excitation = jnp.zeros(9, p.dtype).at[muscle].set(level)
+        return jnp.max(jnp.abs(jaxarm.control_step(p, state, excitation).theta - state.theta))
+
+    def bisect(muscle):
+        def halve(bounds, _):
+            low, high = bounds
+            mid = 0.5 * (low + high)
+            above = rotation(muscle, mid) >= target
+            return (jnp.where(above, low, mid), jnp.where(above, mid, high)), None
+
+        (_, high), _ = jax.lax.scan(halve, (jnp.zeros((), p.dtype), jnp.ones((), p.dtype)), None, length=iterations)
+        return jnp.where(rotation(muscle, jnp.ones((), p.dtype)) >= target, high, 1.0)
+
+    return np.asarray(jax.jit(jax.vmap(bisect))(jnp.arange(9)), np.float64)
+
+
+def _sample_states(p, key, n, range_fraction, max_speed_rad_s, near_rest_fraction, near_rest_scale, activation_max):
+    """n random arm states: theta uniform in the middle range_fraction of the range of motion, omega
+    uniform in +-max_speed (a near_rest_fraction of them scaled by near_rest_scale), activation uniform
+    in [0, activation_max] (per muscle, broadcast)."""
+    k_theta, k_omega, k_rest, k_act = jax.random.split(key, 4)
+    lower, upper = jaxarm.posture_bounds(p, range_fraction)
+    theta = jax.random.uniform(k_theta, (n, 3), p.dtype, lower, upper)
+    omega = jax.random.uniform(k_omega, (n, 3), p.dtype, -max_speed_rad_s, max_speed_rad_s)
+    omega = omega * jnp.where(jax.random.uniform(k_rest, (n, 1)) < near_rest_fraction, near_rest_scale, 1.0)
+    activation = jax.random.uniform(k_act, (n, 9), p.dtype) * jnp.asarray(activation_max, p.dtype)
+    return jaxarm.ArmState(theta, omega, activation)
+
+
+def _observation_blocks(p, states, previous, dtheta):
+    obs = jax.vmap(lambda s, e: observe(p, s, jnp.zeros(2, p.dtype), e))(states, previous)
+    return {"theta": obs.theta, "omega": obs.omega, "activation": obs.activation,
+            "previous_excitation": obs.previous_excitation, "fiber_length": obs.fiber_length,
+            "fiber_velocity": obs.fiber_velocity, "dtheta": dtheta}
+
+
+def angle_activation_paper(p, *, levels=(0.0, 0.5, 1.0), max_excitation=None, max_step_deg=5.0,
+                           states="workspace", range_fraction=0.9, max_speed_rad_s=1.0, near_rest_fraction=0.5,
+                           near_rest_scale=0.05, repeats=1, input_blocks=PAPER_AA_INPUTS, seed=0) -> Dataset:
+    """The paper's Angle-Activation set: every combination of `levels` x max for the nine muscles
+    (3^9 = 19,683 with the default levels), `repeats` times, one control step each (module docstring).
+
+    max_excitation: 9 per-muscle maxima; None calibrates them (`calibrate_max_excitation`, max_step_deg).
+    states: "workspace" (random states, see `_sample_states`; activation uniform in [0, max]) or "rest".
+    """
+    levels = tuple(float(v) for v in levels)
+    if not levels or not all(0.0 <= v <= 1.0 for v in levels):
+        raise ValueError(f"levels must be fractions of max in [0, 1], got {levels}")
+    if states not in ("workspace", "rest"):
+        raise ValueError(f"states must be 'workspace' or 'rest', got {states!r}")
+    _check_positive_int("repeats", repeats)
+    _check_fraction("range_fraction", range_fraction, open_zero=True)
+    _check_fraction("near_rest_fraction", near_rest_fraction)
+    input_blocks = _check_blocks(input_blocks)
+    if max_excitation is None:
+        max_excitation = calibrate_max_excitation(p, max_step_deg)
+    max_excitation = np.broadcast_to(np.asarray(max_excitation, np.float64), (9,))
+    if not np.all((max_excitation > 0) & (max_excitation <= 1)):
+        raise ValueError(f"max_excitation must be 9 values in (0, 1], got {max_excitation.tolist()}")
+    grid = np.array(list(itertools.product(levels, repeat=9)), np.float64) * max_excitation
+    excitations = jnp.asarray(np.tile(grid, (repeats, 1)), p.dtype)
+    n = excitations.shape[0]
+    if states == "rest":
+        start = jaxarm.ArmState(jnp.broadcast_to(p.reference_posture_rad, (n, 3)), jnp.zeros((n, 3), p.dtype),
+                                jnp.zeros((n, 9), p.dtype))
+    else:
+        start = _sample_states(p, jax.random.PRNGKey(seed), n, range_fraction, max_speed_rad_s, near_rest_fraction,
+                               near_rest_scale, max_excitation)
+    after = jax.jit(jax.vmap(lambda s, e: jaxarm.control_step(p, s, e)))(start, excitations)
+    blocks = _observation_blocks(p, start, jnp.zeros((n, 9), p.dtype), after.theta - start.theta)
+    params = dict(levels=list(levels), max_excitation=max_excitation.tolist(), max_step_deg=float(max_step_deg),
+                  states=states, range_fraction=float(range_fraction), max_speed_rad_s=float(max_speed_rad_s),
+                  near_rest_fraction=float(near_rest_fraction), near_rest_scale=float(near_rest_scale),
+                  repeats=repeats, seed=int(seed))
+    return _make("angle_activation_paper", input_blocks, "excitation", blocks, excitations, params, p)
+
+
+def _loop_states(p, key, n_reaches, steps, range_fraction, gains, iterations):
+    """States (before each step) and excitations of the reference controller reaching n_reaches random
+    targets from random starts at rest: fields (n_reaches * steps, ...)."""
+    k_start, k_target = jax.random.split(key)
+    lower, upper = jaxarm.posture_bounds(p, range_fraction)
+    starts = jax.random.uniform(k_start, (n_reaches, 3), p.dtype, lower, upper)
+    targets, _ = jaxarm.sample_workspace(p, k_target, n_reaches, range_fraction)
+    start = jaxarm.ArmState(starts, jnp.zeros((n_reaches, 3), p.dtype), jnp.zeros((n_reaches, 9), p.dtype))
+    pa, aa = reference.reference_controller(p, gains, iterations=iterations)
+    traj = run_reaches(p, pa, aa, start, targets, steps, epsilon_m=0.0)
+    before = lambda field, initial: jnp.concatenate([initial[None], field[:-1]]).swapaxes(0, 1)
+    state = jaxarm.ArmState(before(traj.theta, starts).reshape(-1, 3),
+                            before(traj.omega, start.omega).reshape(-1, 3),
+                            before(traj.activation, start.activation).reshape(-1, 9))
+    previous = before(traj.excitation, jnp.zeros((n_reaches, 9), p.dtype)).reshape(-1, 9)
+    return state, previous
+
+
+def _commands(p, key, theta, max_step, dls_fraction, small_fraction, small_scale, range_fraction, damping_m):
+    """One command per posture: a DLS step towards a random reachable target (dls_fraction), else uniform
+    in the +-max_step box, a small_fraction of those scaled by small_scale."""
+    n = theta.shape[0]
+    k_target, k_box, k_kind, k_small = jax.random.split(key, 4)
+    targets, _ = jaxarm.sample_workspace(p, k_target, n, range_fraction)
+    dls = jax.vmap(lambda q, t: reference.dls_step(p, q, t, max_step, damping_m))(theta, targets)
+    box = jax.random.uniform(k_box, (n, 3), p.dtype, -max_step, max_step)
+    box = box * jnp.where(jax.random.uniform(k_small, (n, 1)) < small_fraction, small_scale, 1.0)
+    return jnp.where(jax.random.uniform(k_kind, (n, 1)) < dls_fraction, dls, box)
+
+
+def angle_activation_working(p, *, n_random=60_000, n_loop=40_000, loop_steps=60, range_fraction=0.9,
+                             loop_range_fraction=0.7, max_speed_rad_s=1.0, near_rest_fraction=0.5,
+                             near_rest_scale=0.05, activation_max=0.2, max_step_deg=5.0, dls_fraction=0.5,
+                             small_fraction=0.3, small_scale=0.1, damping_m=reference.DLS_DAMPING_M,
+                             gains=reference.DEFAULT_GAINS, iterations=reference.DEFAULT_ITERATIONS,
+                             input_blocks=AA_INPUT_BLOCKS, seed=0) -> Dataset:
+    """The working design's Angle-Activation set: classical PD + static-optimisation labels at
+    n_random + n_loop states (module docstring). n_loop is rounded up to whole reaches of loop_steps.
+
+    Random states use range_fraction / max_speed_rad_s / near_rest_* / activation_max (previous
+    excitation = activation); loop states come from reaches between random postures and targets of the
+    middle loop_range_fraction. gains / iterations: the teacher's (`experiments.reference.Gains`).
+    """
+    _check_positive_int("n_random", n_random, 0)
+    _check_positive_int("n_loop", n_loop, 0)
+    _check_positive_int("loop_steps", loop_steps)
+    if n_random + n_loop < 1:
+        raise ValueError("n_random + n_loop must be >= 1")
+    for name, value in (("range_fraction", range_fraction), ("loop_range_fraction", loop_range_fraction)):
+        _check_fraction(name, value, open_zero=True)
+    for name, value in (("near_rest_fraction", near_rest_fraction), ("dls_fraction", dls_fraction),
+                        ("small_fraction", small_fraction)):
+        _check_fraction(name, value)
+    input_blocks = _check_blocks(input_blocks)
+    gains = reference.Gains(*gains)
+    k_random, k_loop, k_command = jax.random.split(jax.random.PRNGKey(seed), 3)
+    random = _sample_states(p, k_random, n_random, range_fraction, max_speed_rad_s, near_rest_fraction,
+                            near_rest_scale, activation_max)
+    parts = [(random, random.activation)]
+    n_reaches = -(-n_loop // loop_steps)
+    if n_reaches:
+        parts.append(_loop_states(p, k_loop, n_reaches, loop_steps, loop_range_fraction, gains, iterations))
+    states = jaxarm.ArmState(*(jnp.concatenate([s[i] for s, _ in parts]) for i in range(3)))
+    previous = jnp.concatenate([prev for _, prev in parts])
+    max_step = math.radians(max_step_deg)
+    dtheta = _commands(p, k_command, states.theta, max_step, dls_fraction, small_fraction, small_scale,
+                       loop_range_fraction, damping_m)
+    teacher = jax.jit(jax.vmap(lambda q, w, d: reference.classical_activation(p, q, w, d, gains, iterations)))
+    labels = teacher(states.theta, states.omega, dtheta)
+    blocks = _observation_blocks(p, states, previous, dtheta)
+    params = dict(n_random=n_random, n_loop=n_loop, loop_reaches=n_reaches, loop_steps=loop_steps,
+                  range_fraction=float(range_fraction), loop_range_fraction=float(loop_range_fraction),
+                  max_speed_rad_s=float(max_speed_rad_s), near_rest_fraction=float(near_rest_fraction),
+                  near_rest_scale=float(near_rest_scale), activation_max=float(activation_max),
+                  max_step_deg=float(max_step_deg), dls_fraction=float(dls_fraction),
+                  small_fraction=float(small_fraction), small_scale=float(small_scale), damping_m=float(damping_m),
+                  gains={k: float(v) for k, v in gains._asdict().items()}, iterations=int(iterations),
+                  seed=int(seed))
+    return _make("angle_activation_working", input_blocks, "excitation", blocks, labels, params, p)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Position-Activation (Table I)
+# ---------------------------------------------------------------------------------------------------------
+
+
+def position_activation(p, *, n_targets=10, range_fraction=0.7, activation_floor=0.05, regularisation=1e-3,
+                        iterations=2000, seed=1) -> Dataset:
+    """Table I's set: n_targets spread targets (x, y) -> the nine activations that hold the hand there
+    (module docstring). Targets: `jaxarm.spread_targets(p, n_targets, range_fraction, seed)`."""
+    _check_positive_int("n_targets", n_targets)
+    _check_fraction("range_fraction", range_fraction, open_zero=True)
+    if not 0.0 <= activation_floor < 1.0:
+        raise ValueError(f"activation_floor must be in [0, 1), got {activation_floor!r}")
+    hands, postures = jaxarm.spread_targets(p, n_targets, range_fraction, seed)
+    gains = reference.Gains(0.0, 0.0, activation_floor, regularisation)
+    zero = jnp.zeros(3, p.dtype)
+    hold = jax.jit(jax.vmap(lambda q: reference.classical_activation(p, q, zero, zero, gains, iterations)))
+    params = dict(n_targets=n_targets, range_fraction=float(range_fraction), activation_floor=float(activation_floor),
+                  regularisation=float(regularisation), iterations=int(iterations), seed=int(seed),
+                  postures_rad=np.asarray(postures, np.float64).tolist())
+    return _make("position_activation", ("target",), "excitation", {"target": hands}, hold(postures), params, p)

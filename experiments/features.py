@@ -1,0 +1,210 @@
+"""Input and output scaling of the two neurocontrollers: physical quantities <-> network units.
+
+Networks see inputs of order one and produce outputs of order one; the same scaling is used to train them
+(on a `experiments.datasets.Dataset`, whose columns are physical) and to run them in the closed loop (on an
+`experiments.control.Observation`), so the two cannot drift apart.
+
+Input blocks (name: size, physical unit -> network unit):
+
+- theta: 3, rad -> 2 (theta - lower) / (upper - lower) - 1 over the joint range of motion (-1 .. 1)
+- omega: 3, rad/s -> omega / omega_scale_rad_s
+- activation, previous_excitation: 9 each -> value / excitation_scale (per muscle)
+- fiber_length: 9, l_M / l_opt -> (l - fiber_length_center) / fiber_length_range
+- fiber_velocity: 9, v_M / v_max -> v / fiber_velocity_scale
+- dtheta: 3, rad -> dtheta / max_step_rad (-1 .. 1)
+- target_rel: 2, m -> "linear": rel / target_scale_m; "saturating": rel / max(|rel|, target_scale_m), i.e.
+  linear within target_scale_m of the hand and a unit direction beyond, which matches the damped
+  least-squares step: proportional near the target, saturated at max_step_rad far from it.
+
+Outputs: Position-Angle dtheta = max_step_rad * clip(y, -1, 1) (rad; the paper's +-5 deg per step);
+Angle-Activation excitation = clip(excitation_scale * y, 0, 1) per muscle (so y = 1 is the muscle's scale,
+by default the paper's calibrated "max": the excitation that rotates a joint by max_step_rad in one step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+BLOCK_SIZES = {
+    "theta": 3, "omega": 3, "activation": 9, "previous_excitation": 9, "fiber_length": 9,
+    "fiber_velocity": 9, "dtheta": 3, "target_rel": 2, "hand": 2, "target": 2, "excitation": 9,
+}
+PAPER_AA_INPUTS = ("fiber_length", "fiber_velocity", "dtheta")  # the paper's 21 inputs (Fig. 7)
+WORKING_AA_INPUTS = ("theta", "omega", "dtheta")  # the BC teacher is a function of these only
+AA_INPUT_BLOCKS = ("theta", "omega", "activation", "previous_excitation", "fiber_length", "fiber_velocity",
+                   "dtheta")
+TARGET_TRANSFORMS = ("linear", "saturating")
+
+
+def _floats(values, size, name):
+    values = tuple(float(v) for v in np.broadcast_to(np.asarray(values, np.float64), (size,)))
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{name} must be finite, got {values}")
+    return values
+
+
+def block_columns(blocks) -> dict:
+    """{block: slice of its columns} for blocks laid out one after another in `blocks` order."""
+    columns, start = {}, 0
+    for name in blocks:
+        if name not in BLOCK_SIZES:
+            raise ValueError(f"unknown block {name!r}; known: {', '.join(BLOCK_SIZES)}")
+        columns[name] = slice(start, start + BLOCK_SIZES[name])
+        start += BLOCK_SIZES[name]
+    return columns
+
+
+def dataset_blocks(dataset, blocks):
+    """{block: (S, size) array} of `dataset.inputs` for every name in `blocks` (meta["input_blocks"] says
+    which columns hold what); a clear error when the dataset lacks a block."""
+    layout = block_columns(dataset.meta["input_blocks"])
+    missing = [b for b in blocks if b not in layout]
+    if missing:
+        raise ValueError(f"the dataset ({dataset.meta.get('kind')}) has no {missing[0]!r} inputs; it has "
+                         f"{list(layout)}")
+    return {b: dataset.inputs[:, layout[b]] for b in blocks}
+
+
+def _theta_unit(theta, lower, upper):
+    lower, upper = jnp.asarray(lower), jnp.asarray(upper)
+    return 2.0 * (theta - lower) / (upper - lower) - 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionAngleFeatures:
+    """Scaling of the Position-Angle network: inputs (theta, target_rel) -> 5, outputs dtheta -> 3.
+
+    Build with `for_arm(p, ...)` (takes the range of motion from the arm). Hashable: it is the static
+    config of the network's `Policy`.
+    """
+
+    theta_lower_rad: tuple
+    theta_upper_rad: tuple
+    max_step_rad: float = math.radians(5.0)
+    target_scale_m: float = 0.05
+    target_transform: str = "saturating"
+
+    num_inputs = 5
+    num_outputs = 3
+
+    def __post_init__(self):
+        if self.target_transform not in TARGET_TRANSFORMS:
+            raise ValueError(f"target_transform must be one of {TARGET_TRANSFORMS}, got {self.target_transform!r}")
+        if not self.target_scale_m > 0 or not self.max_step_rad > 0:
+            raise ValueError("target_scale_m and max_step_rad must be > 0")
+
+    @classmethod
+    def for_arm(cls, p, max_step_deg=5.0, target_scale_m=0.05, target_transform="saturating"):
+        return cls(_floats(p.joint_lower_rad, 3, "theta_lower_rad"), _floats(p.joint_upper_rad, 3, "theta_upper_rad"),
+                   math.radians(max_step_deg), float(target_scale_m), target_transform)
+
+    def encode_arrays(self, theta, target_rel):
+        """Network inputs (..., 5) from theta (..., 3) rad and target_rel (..., 2) m."""
+        rel = jnp.asarray(target_rel, jnp.float32)
+        if self.target_transform == "linear":
+            rel = rel / self.target_scale_m
+        else:
+            rel = rel / jnp.maximum(jnp.linalg.norm(rel, axis=-1, keepdims=True), self.target_scale_m)
+        theta = _theta_unit(jnp.asarray(theta, jnp.float32), self.theta_lower_rad, self.theta_upper_rad)
+        return jnp.concatenate([theta, rel], axis=-1)
+
+    def encode(self, obs):
+        return self.encode_arrays(obs.theta, obs.target_rel)
+
+    def decode(self, y):
+        """dtheta (rad) from network outputs y (..., 3)."""
+        return self.max_step_rad * jnp.clip(y, -1.0, 1.0)
+
+    def training_arrays(self, dataset):
+        """(inputs (S, 5), targets (S, 3)) in network units from a Position-Angle dataset."""
+        blocks = dataset_blocks(dataset, ("theta", "target_rel"))
+        return (np.asarray(self.encode_arrays(blocks["theta"], blocks["target_rel"])),
+                np.asarray(dataset.targets / self.max_step_rad, np.float32))
+
+
+@dataclasses.dataclass(frozen=True)
+class AngleActivationFeatures:
+    """Scaling of the Angle-Activation network: inputs = the blocks `inputs` (in that order), outputs the
+    nine excitations. Build with `for_arm(p, ...)`. Hashable (a static `Policy` config)."""
+
+    inputs: tuple
+    theta_lower_rad: tuple
+    theta_upper_rad: tuple
+    excitation_scale: tuple  # (9,) per muscle
+    max_step_rad: float = math.radians(5.0)
+    omega_scale_rad_s: float = 2.0
+    fiber_length_center: float = 0.9
+    fiber_length_range: float = 0.35
+    fiber_velocity_scale: float = 0.05
+
+    num_outputs = 9
+
+    def __post_init__(self):
+        bad = [b for b in self.inputs if b not in AA_INPUT_BLOCKS]
+        if bad or not self.inputs or len(set(self.inputs)) != len(self.inputs):
+            raise ValueError(f"inputs must be distinct names from {AA_INPUT_BLOCKS}, got {self.inputs}")
+        if "dtheta" not in self.inputs:
+            raise ValueError("inputs must include 'dtheta' (the commanded joint rotation)")
+        if len(self.excitation_scale) != 9 or not all(s > 0 for s in self.excitation_scale):
+            raise ValueError(f"excitation_scale must be 9 positive numbers, got {self.excitation_scale}")
+
+    @property
+    def num_inputs(self):
+        return sum(BLOCK_SIZES[b] for b in self.inputs)
+
+    @classmethod
+    def for_arm(cls, p, inputs=WORKING_AA_INPUTS, excitation_scale=1.0, max_step_deg=5.0, omega_scale_rad_s=2.0,
+                fiber_length_range=0.35, fiber_velocity_scale=0.05):
+        """excitation_scale: a number or 9 numbers (e.g. `datasets.calibrate_max_excitation(p)`); the fibre
+        length centre is the arm's operating point (l_M / l_opt at the reference posture)."""
+        return cls(tuple(inputs), _floats(p.joint_lower_rad, 3, "theta_lower_rad"),
+                   _floats(p.joint_upper_rad, 3, "theta_upper_rad"), _floats(excitation_scale, 9, "excitation_scale"),
+                   math.radians(max_step_deg), float(omega_scale_rad_s), _reference_fiber_length(p),
+                   float(fiber_length_range), float(fiber_velocity_scale))
+
+    def encode_values(self, values: dict):
+        """Network inputs (..., I) from {block: physical array (..., size)} for every block of `inputs`."""
+        scale = jnp.asarray(self.excitation_scale, jnp.float32)
+        parts = []
+        for block in self.inputs:
+            x = jnp.asarray(values[block], jnp.float32)
+            if block == "theta":
+                x = _theta_unit(x, self.theta_lower_rad, self.theta_upper_rad)
+            elif block == "omega":
+                x = x / self.omega_scale_rad_s
+            elif block in ("activation", "previous_excitation"):
+                x = x / scale
+            elif block == "fiber_length":
+                x = (x - self.fiber_length_center) / self.fiber_length_range
+            elif block == "fiber_velocity":
+                x = x / self.fiber_velocity_scale
+            else:  # dtheta
+                x = x / self.max_step_rad
+            parts.append(x)
+        return jnp.concatenate(parts, axis=-1)
+
+    def encode(self, obs, dtheta):
+        values = {b: dtheta if b == "dtheta" else getattr(obs, b) for b in self.inputs}
+        return self.encode_values(values)
+
+    def decode(self, y):
+        """Excitations (..., 9) in [0, 1] from network outputs y (..., 9)."""
+        return jnp.clip(jnp.asarray(self.excitation_scale, jnp.float32) * y, 0.0, 1.0)
+
+    def training_arrays(self, dataset):
+        """(inputs (S, I), targets (S, 9)) in network units from an Angle-Activation dataset."""
+        values = dataset_blocks(dataset, self.inputs)
+        return (np.asarray(self.encode_values(values)),
+                np.asarray(dataset.targets / np.asarray(self.excitation_scale, np.float32), np.float32))
+
+
+def _reference_fiber_length(p):
+    """l_M / l_opt of the muscles at the reference posture (the same for all: the arm's operating point)."""
+    import jaxarm
+
+    lengths, _ = jaxarm.fiber_state(p, p.reference_posture_rad, jnp.zeros(3, p.dtype))
+    return float(np.mean(np.asarray(lengths)))

@@ -1,0 +1,147 @@
+"""Reach metrics of closed-loop runs (`experiments.control.Trajectory`) and the held-out target set.
+
+Per target (issue 4, section 1): final_error_m (hand-target distance after the last control step),
+min_error_m (the smallest distance after any step), final_speed_mps (hand speed after the last step),
+steps_to_1cm (the first control step, counted from 1, after which the distance is below the tolerance;
+null if it never is) and success: **held**, i.e. below the tolerance (1 cm) after each of the last
+hold_steps (10) control steps, so an arm that oscillates through the target does not count.
+Summary: success_rate (fraction held), median / mean / 95th-percentile of the final error, n.
+`reach_diagnostics` adds what the issue asks to report for the paper-faithful variant (success at the last
+step only, the minimum error reached) and the hand speeds.
+
+Everything returned is plain Python (float, int, bool, None, lists, dicts): JSON-serialisable, no NaN.
+A non-finite error (a diverged simulation) is reported as such: it raises, naming the target.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxarm
+
+HOLD_STEPS = 10
+TOLERANCE_M = 0.01
+
+
+def _errors(trajectory, targets):
+    errors = np.asarray(trajectory.error_m, np.float64)
+    speeds = np.asarray(trajectory.speed_mps, np.float64)
+    targets = np.asarray(targets, np.float64)
+    if errors.ndim != 2 or targets.shape != (errors.shape[1], 2):
+        raise ValueError(f"trajectory.error_m must have shape (T, n) and targets (n, 2); got "
+                         f"{errors.shape} and {targets.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(errors), axis=0) | ~np.all(np.isfinite(speeds), axis=0))
+    if bad.size:
+        raise ValueError(f"non-finite error or speed in {bad.size} reaches (first: target {bad[0]} at "
+                         f"{targets[bad[0]].tolist()}): the simulation diverged")
+    return errors, speeds, targets
+
+
+def _check_hold(errors, hold_steps, tolerance_m):
+    if isinstance(hold_steps, bool) or not isinstance(hold_steps, int) or not 1 <= hold_steps <= errors.shape[0]:
+        raise ValueError(f"hold_steps must be an integer in [1, {errors.shape[0]}] (the trajectory's steps), "
+                         f"got {hold_steps!r}")
+    if not tolerance_m > 0:
+        raise ValueError(f"tolerance_m must be > 0, got {tolerance_m!r}")
+
+
+def per_target(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M) -> list[dict]:
+    """One dict per target: x, y, final_error_m, min_error_m, final_speed_mps, steps_to_1cm, success."""
+    errors, speeds, targets = _errors(trajectory, targets)
+    _check_hold(errors, hold_steps, tolerance_m)
+    below = errors < tolerance_m
+    held = np.all(below[-hold_steps:], axis=0)
+    first = np.argmax(below, axis=0)
+    rows = []
+    for i in range(errors.shape[1]):
+        rows.append({
+            "x": float(targets[i, 0]),
+            "y": float(targets[i, 1]),
+            "final_error_m": float(errors[-1, i]),
+            "min_error_m": float(errors[:, i].min()),
+            "final_speed_mps": float(speeds[-1, i]),
+            "steps_to_1cm": int(first[i]) + 1 if below[:, i].any() else None,
+            "success": bool(held[i]),
+        })
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    """{success_rate, median_error_m, mean_error_m, p95_error_m, n} of `per_target` rows (final errors)."""
+    if not rows:
+        raise ValueError("no reaches to summarise")
+    final = np.array([r["final_error_m"] for r in rows])
+    return {
+        "success_rate": float(np.mean([r["success"] for r in rows])),
+        "median_error_m": float(np.median(final)),
+        "mean_error_m": float(np.mean(final)),
+        "p95_error_m": float(np.percentile(final, 95)),
+        "n": len(rows),
+    }
+
+
+def reach_metrics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M) -> dict:
+    """{"targets": per-target rows, "summary": their summary} (module docstring) for a `Trajectory` of
+    fields (T, n, ...) and targets (n, 2) m."""
+    rows = per_target(trajectory, targets, hold_steps, tolerance_m)
+    return {"targets": rows, "summary": summarise(rows)}
+
+
+def reach_diagnostics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M) -> dict:
+    """More summary numbers for the same reaches:
+
+    final_success_rate: fraction below the tolerance after the last step (a snapshot, no hold);
+    reached_rate: fraction below it after some step; median_min_error_m, p95_min_error_m;
+    median_steps_to_1cm over the reaches that got there (null if none did); median_final_speed_mps and
+    max_final_speed_mps; jitter_m: median over reaches of the largest error over the last hold_steps.
+    """
+    errors, speeds, _ = _errors(trajectory, targets)
+    _check_hold(errors, hold_steps, tolerance_m)
+    below = errors < tolerance_m
+    reached = below.any(axis=0)
+    steps = (np.argmax(below, axis=0) + 1)[reached]
+    minimum = errors.min(axis=0)
+    return {
+        "final_success_rate": float(np.mean(below[-1])),
+        "reached_rate": float(np.mean(reached)),
+        "median_min_error_m": float(np.median(minimum)),
+        "p95_min_error_m": float(np.percentile(minimum, 95)),
+        "median_steps_to_1cm": float(np.median(steps)) if steps.size else None,
+        "median_final_speed_mps": float(np.median(speeds[-1])),
+        "max_final_speed_mps": float(np.max(speeds[-1])),
+        "jitter_m": float(np.median(errors[-hold_steps:].max(axis=0))),
+        "n": int(errors.shape[1]),
+    }
+
+
+def held_out_targets(p, n, seed=12345, exclude=None, min_distance_m=0.01, range_fraction=0.7):
+    """(n, 2) reachable targets in m, disjoint from `exclude` (k, 2): the hands of random postures drawn
+    uniformly from the middle `range_fraction` of each joint's range (`jaxarm.sample_workspace`, seeded by
+    `seed`), skipping every candidate within `min_distance_m` of a point of `exclude` (e.g. the training
+    targets). Deterministic for a given seed."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    exclude = np.zeros((0, 2)) if exclude is None else np.asarray(exclude, np.float64).reshape(-1, 2)
+    hands, _ = jaxarm.sample_workspace(p, jax.random.PRNGKey(seed), 4 * n + 64, range_fraction)
+    hands = np.asarray(hands, np.float64)
+    if exclude.size:
+        distance = np.linalg.norm(hands[:, None, :] - exclude[None, :, :], axis=-1).min(axis=1)
+        hands = hands[distance >= min_distance_m]
+    if hands.shape[0] < n:
+        raise ValueError(f"only {hands.shape[0]} candidates are at least {min_distance_m} m from the excluded "
+                         f"targets; lower min_distance_m or exclude fewer")
+    return jnp.asarray(hands[:n], p.dtype)
+
+
+def start_postures(p, n, seed=777, range_fraction=0.7, include_reference=True):
+    """(n, 3) start postures in rad: the reference posture first (if include_reference), then random
+    postures uniform in the middle `range_fraction` of each joint's range (the design study's 5 starts)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    lower, upper = jaxarm.posture_bounds(p, range_fraction)
+    random = jax.random.uniform(jax.random.PRNGKey(seed), (n, 3), p.dtype, lower, upper)
+    if include_reference:
+        random = jnp.concatenate([p.reference_posture_rad[None], random[:n - 1]])
+    return random

@@ -1,0 +1,138 @@
+"""NEAT fitness functions of the two neurocontrollers: each maps a whole population's compiled networks
+(`jaxneat.network.Networks`, P genomes) to a fitness (P,) in [0, 1], higher is better, in one vectorised
+call, and reports its components per genome.
+
+- `RegressionTask` (training-set fitness, paper III.C-D): with network-unit inputs x_s and targets y_s
+  (`experiments.features`, O outputs) and sample weights w_s,
+      wmse = sum_s w_s ||net(x_s) - y_s||^2 / (O sum_s w_s),
+      fitness = 1 / (1 + sqrt(wmse / reference_mse)),
+  reference_mse being the weighted variance of the targets about their weighted mean, so predicting the
+  mean scores 0.5 and a perfect fit 1. One `jaxneat.network.population_loss` call (chunked over samples).
+  Components: wmse, nrmse = sqrt(wmse / reference_mse).
+- `ClosedLoopTask` (closed-loop fitness of an Angle-Activation population): every genome drives the arm
+  on the same R reaches (MSAP, `experiments.control.run_reaches_population`, a fixed Position-Angle
+  stage); with e_rt the hand-target distance after step t of reach r and the last H = hold_steps steps,
+      cost_r = mean_{t > T-H} min(e_rt, cap_m) / tolerance_m,   fitness = 1 / (1 + mean_r cost_r),
+  so a controller that holds every hand 1 mm from its target scores 1 / 1.1 = 0.91, one that holds it
+  at 1 cm 0.5. A diverged (non-finite) reach costs cap_m / tolerance_m and is counted.
+  Components: mean_final_error_m, held_fraction (below tolerance over the last H steps), nonfinite.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_population
+from jaxneat.network import population_loss
+
+
+class FitnessResult(NamedTuple):
+    """fitness (P,) float64 in [0, 1]; components: {name: (P,) float64 array}."""
+
+    fitness: np.ndarray
+    components: dict
+
+
+def _weighted_square_error(prediction, target_and_weight):
+    target, weight = target_and_weight
+    return weight * jnp.sum(jnp.square(prediction - target))
+
+
+def regression_fitness(nets, inputs, targets, weights=None, reference_mse=None, chunk_size=1024) -> FitnessResult:
+    """The training-set fitness of every genome of `nets` (module docstring). inputs (S, I) and targets
+    (S, O) in network units; weights (S,) >= 0 (default 1); reference_mse default: weighted target
+    variance."""
+    inputs = jnp.asarray(inputs, jnp.float32)
+    targets = np.asarray(targets, np.float32)
+    weights = np.ones(targets.shape[0], np.float32) if weights is None else np.asarray(weights, np.float32)
+    if weights.shape != (targets.shape[0],) or not np.all(weights >= 0) or not weights.sum() > 0:
+        raise ValueError(f"weights must be (S,) = ({targets.shape[0]},) non-negative with a positive sum")
+    total_weight = float(weights.sum())
+    if reference_mse is None:
+        mean = (weights[:, None] * targets).sum(0) / total_weight
+        reference_mse = float((weights[:, None] * np.square(targets - mean)).sum() / (total_weight * targets.shape[1]))
+    if not reference_mse > 0:
+        raise ValueError(f"reference_mse must be > 0 (are all targets equal?), got {reference_mse}")
+    loss = population_loss(nets, inputs, (jnp.asarray(targets), jnp.asarray(weights)), _weighted_square_error,
+                           chunk_size=chunk_size)
+    wmse = np.asarray(loss, np.float64) / (total_weight * targets.shape[1])
+    finite = np.isfinite(wmse)
+    nrmse = np.where(finite, np.sqrt(np.where(finite, wmse, 0.0) / reference_mse), np.inf)
+    fitness = np.where(finite, 1.0 / (1.0 + nrmse), 0.0)
+    return FitnessResult(fitness, {"wmse": wmse, "nrmse": nrmse, "nonfinite": (~finite).astype(np.float64)})
+
+
+class RegressionTask:
+    """A callable fitness `task(nets) -> (P,)` for `jaxneat.neat.NEAT.run` on a dataset; the components of
+    the last call are in `task.components`.
+
+    dataset: an `experiments.datasets.Dataset`; features: its network scaling
+    (`experiments.features.PositionAngleFeatures` / `AngleActivationFeatures`); weights: (S,) or None.
+    """
+
+    def __init__(self, dataset, features, weights=None, chunk_size=1024):
+        self.features = features
+        inputs, targets = features.training_arrays(dataset)
+        self.inputs = jnp.asarray(inputs)
+        self.targets = targets
+        self.weights = weights
+        self.chunk_size = chunk_size
+        self.components = {}
+
+    def evaluate(self, nets) -> FitnessResult:
+        return regression_fitness(nets, self.inputs, self.targets, self.weights, chunk_size=self.chunk_size)
+
+    def __call__(self, nets):
+        result = self.evaluate(nets)
+        self.components = result.components
+        return result.fitness
+
+
+def closed_loop_cost(error_m, hold_steps, tolerance_m, cap_m):
+    """Per-reach cost (module docstring) from errors (T, ..., R): returns (..., R) and the non-finite mask."""
+    last = error_m[-hold_steps:]
+    finite = jnp.all(jnp.isfinite(last), axis=0)
+    cost = jnp.mean(jnp.minimum(jnp.where(jnp.isfinite(last), last, cap_m), cap_m), axis=0) / tolerance_m
+    return jnp.where(finite, cost, cap_m / tolerance_m), ~finite
+
+
+class ClosedLoopTask:
+    """Closed-loop fitness of an Angle-Activation population (module docstring): `task(nets) -> (P,)`.
+
+    p: the arm; position_angle: the fixed Position-Angle `Policy`; features: the Angle-Activation
+    network's `AngleActivationFeatures`; start_state: an ArmState for all reaches or one per reach;
+    targets (R, 2) m; steps, epsilon_m: the MSAP loop; hold_steps, tolerance_m, cap_m: the cost.
+    """
+
+    def __init__(self, p, position_angle, features, start_state, targets, steps=30, epsilon_m=DEFAULT_EPSILON_M,
+                 hold_steps=10, tolerance_m=0.01, cap_m=0.1):
+        if not 1 <= hold_steps <= steps:
+            raise ValueError(f"hold_steps must be in [1, steps={steps}], got {hold_steps}")
+        self.p, self.position_angle, self.features = p, position_angle, features
+        self.start_state, self.targets = start_state, jnp.asarray(targets, p.dtype)
+        self.steps, self.epsilon_m = steps, epsilon_m
+        self.hold_steps, self.tolerance_m, self.cap_m = hold_steps, tolerance_m, cap_m
+        self.components = {}
+
+    def evaluate(self, nets) -> FitnessResult:
+        traj = run_reaches_population(self.p, self.position_angle, network_policy(nets, self.features),
+                                      self.start_state, self.targets, self.steps, self.epsilon_m)
+        cost, nonfinite = closed_loop_cost(traj.error_m, self.hold_steps, self.tolerance_m, self.cap_m)
+        held = jnp.all(traj.error_m[-self.hold_steps:] < self.tolerance_m, axis=0)
+        cost, nonfinite, held, final = jax.device_get((cost, nonfinite, held, traj.error_m[-1]))
+        fitness = 1.0 / (1.0 + np.asarray(cost, np.float64).mean(axis=1))
+        final = np.where(np.isfinite(final), final, np.nan)
+        return FitnessResult(fitness, {
+            "mean_final_error_m": np.nanmean(np.where(nonfinite, np.nan, final), axis=1),
+            "held_fraction": held.mean(axis=1).astype(np.float64),
+            "nonfinite": nonfinite.sum(axis=1).astype(np.float64),
+        })
+
+    def __call__(self, nets):
+        result = self.evaluate(nets)
+        self.components = result.components
+        return result.fitness

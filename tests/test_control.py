@@ -1,0 +1,116 @@
+"""The MSAP closed loop (experiments.control) driven by hand-built controllers with known outputs.
+
+Every test uses the same two policy functions and shapes, so the loop compiles once (plus once for the
+population version)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxarm
+from experiments import control
+
+P = jaxarm.default_params()
+STEPS = 4
+rollout_jit = jax.jit(jaxarm.rollout)  # an eager rollout would compile its scan at every call
+
+
+def constant(config, params, obs):
+    return params
+
+
+def scripted(config, params, obs, dtheta):
+    """Excitation = base where a rotation was commanded (zero where MSAP zeroed it) + gain x previous."""
+    base, gain = params
+    return jnp.where(jnp.any(dtheta != 0.0), base, 0.0) + gain * obs.previous_excitation
+
+
+def policies(dtheta=0.01, base=0.0, gain=0.0):
+    pa = control.Policy(constant, None, jnp.full(3, dtheta, P.dtype))
+    aa = control.Policy(scripted, None, (jnp.broadcast_to(jnp.asarray(base, P.dtype), (9,)),
+                                         jnp.asarray(gain, P.dtype)))
+    return pa, aa
+
+
+def targets_near_start(offsets):
+    hand = np.asarray(jaxarm.endpoint(P, P.reference_posture_rad))
+    return jnp.asarray(hand + np.asarray(offsets), P.dtype)
+
+
+TARGETS = targets_near_start([[0.1, 0.0], [0.0, -0.1]])
+
+
+def test_constant_controller_equals_open_loop_rollout():
+    excitation = jnp.linspace(0.0, 0.2, 9).astype(P.dtype)
+    pa, aa = policies(base=excitation)
+    start = jaxarm.rest_state(P)
+    traj = control.run_reaches(P, pa, aa, start, TARGETS, steps=STEPS)
+    rollout = rollout_jit(P, start, jnp.tile(excitation, (STEPS, 1)))
+    assert traj.theta.shape == (STEPS, 2, 3) and traj.excitation.shape == (STEPS, 2, 9)
+    for i in range(2):
+        np.testing.assert_allclose(traj.theta[:, i], rollout.theta, atol=1e-6)
+        np.testing.assert_allclose(traj.activation[:, i], rollout.activation, atol=1e-6)
+    hands = np.stack([np.asarray(jaxarm.endpoint(P, q)) for q in rollout.theta])
+    np.testing.assert_allclose(traj.hand[:, 0], hands, atol=1e-6)
+    np.testing.assert_allclose(traj.error_m[:, 1], np.linalg.norm(hands - np.asarray(TARGETS[1]), axis=-1),
+                               atol=1e-6)
+    speed = [np.linalg.norm(np.asarray(jaxarm.endpoint_jacobian(P, q)) @ np.asarray(w))
+             for q, w in zip(rollout.theta, rollout.omega)]
+    np.testing.assert_allclose(traj.speed_mps[:, 0], speed, rtol=1e-4, atol=1e-7)
+    np.testing.assert_allclose(traj.dtheta, np.full((STEPS, 2, 3), 0.01), atol=1e-7)
+    assert np.all(traj.commanded)
+
+
+def test_epsilon_rule_zeroes_the_rotation_inside_the_stop_radius():
+    pa, aa = policies(base=0.1)
+    # target 0 is 1 mm from the hand: inside epsilon = 2 mm, outside epsilon = 0.5 mm
+    targets = targets_near_start([[0.001, 0.0], [0.1, 0.0]])
+    start = jaxarm.rest_state(P)
+    inside = control.run_reaches(P, pa, aa, start, targets, steps=STEPS, epsilon_m=0.002)
+    assert not np.any(inside.commanded[:, 0]) and np.all(inside.commanded[:, 1])
+    np.testing.assert_array_equal(inside.dtheta[:, 0], 0.0)
+    np.testing.assert_array_equal(inside.excitation[:, 0], 0.0)
+    # no excitation, at rest, at the operating point: that arm does not move
+    np.testing.assert_allclose(inside.theta[:, 0], np.tile(P.reference_posture_rad, (STEPS, 1)), atol=1e-6)
+    outside = control.run_reaches(P, pa, aa, start, targets, steps=STEPS, epsilon_m=0.0005)
+    assert bool(outside.commanded[0, 0])
+    np.testing.assert_allclose(outside.excitation[0, 0], 0.1)
+
+
+def test_previous_excitation_is_fed_back():
+    pa, aa = policies(base=0.01, gain=1.0)
+    traj = control.run_reaches(P, pa, aa, jaxarm.rest_state(P), TARGETS, steps=STEPS)
+    np.testing.assert_allclose(traj.excitation[:, 0, 0], 0.01 * np.arange(1, STEPS + 1), rtol=1e-5)
+
+
+def test_per_target_starts_and_population_match_single_runs():
+    theta = jnp.stack([P.reference_posture_rad, P.reference_posture_rad + 0.2])
+    starts = jaxarm.ArmState(theta, jnp.zeros((2, 3), P.dtype), jnp.zeros((2, 9), P.dtype))
+    levels = jnp.asarray([[0.0] * 9, [0.05] * 9, [0.1] * 9], P.dtype)
+    pa, aa = policies()
+    population_aa = control.Policy(scripted, None, (levels, jnp.zeros(3, P.dtype)))
+    population = control.run_reaches_population(P, pa, population_aa, starts, TARGETS, steps=STEPS)
+    assert population.theta.shape == (STEPS, 3, 2, 3)
+    for member in range(3):
+        batch = control.run_reaches(P, *policies(base=levels[member]), starts, TARGETS, steps=STEPS)
+        np.testing.assert_allclose(population.theta[:, member], batch.theta, atol=1e-6)
+        for i in range(2):
+            rollout = rollout_jit(P, jaxarm.ArmState(*(x[i] for x in starts)), jnp.tile(levels[member], (STEPS, 1)))
+            np.testing.assert_allclose(batch.theta[:, i], rollout.theta, atol=1e-6)
+
+
+def test_bad_arguments_are_named():
+    pa, aa = policies()
+    start = jaxarm.rest_state(P)
+    with pytest.raises(ValueError, match="targets"):
+        control.run_reaches(P, pa, aa, start, jnp.zeros(2), steps=2)
+    with pytest.raises(ValueError, match="steps"):
+        control.run_reaches(P, pa, aa, start, jnp.zeros((1, 2)), steps=0)
+    with pytest.raises(ValueError, match="epsilon_m"):
+        control.run_reaches(P, pa, aa, start, jnp.zeros((1, 2)), steps=2, epsilon_m=-1.0)
+    with pytest.raises(ValueError, match="start_state"):
+        control.run_reaches(P, pa, aa, jaxarm.ArmState(jnp.zeros((3, 3)), jnp.zeros((3, 3)), jnp.zeros((3, 9))),
+                            jnp.zeros((2, 2)), steps=2)
+    with pytest.raises(ValueError, match="population"):
+        control.run_reaches_population(P, pa, aa, start, jnp.zeros((1, 2)), steps=2, population="nets")
