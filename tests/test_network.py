@@ -13,6 +13,8 @@ from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Popu
 from jaxneat.network import (
     bucket,
     compile_networks,
+    list_size,
+    node_depths,
     forward,
     forward_population,
     population_loss,
@@ -134,10 +136,40 @@ def test_forward_matches_reference_evaluator(case):
     pop = random_population(rng, 10, n_in, n_out, bias, n_cap, c_cap, max_hidden)
     x = rng.normal(size=(7, n_in)).astype(np.float32)
     nets = compile_networks(pop)
-    got = jax.vmap(forward, in_axes=(0, None))(nets, x)
-    np.testing.assert_allclose(got, reference_population(pop, x), rtol=1e-4, atol=1e-4)
+    expected = reference_population(pop, x)
+    np.testing.assert_allclose(jax.vmap(forward, in_axes=(0, None))(nets, x), expected, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-4, atol=1e-4)
     one = jax.tree.map(lambda a: a[3], nets)
     np.testing.assert_allclose(forward(one, x[2]), reference_forward(pop, 3, x[2]), rtol=1e-4, atol=1e-4)
+
+
+def minimal_population(rng, size, n_in, n_out):
+    """Every input and the bias connected to every output, no hidden node (NEAT's starting genomes)."""
+    pop = Population.empty(size, n_in + 1 + n_out + 3, (n_in + 1) * n_out)
+    n_fixed = n_in + 1 + n_out
+    pop.node_id[:, :n_fixed] = np.arange(n_fixed)
+    pop.node_kind[:, :n_fixed] = [NODE_INPUT] * n_in + [NODE_BIAS] + [NODE_OUTPUT] * n_out
+    pop.node_valid[:, :n_fixed] = True
+    pop.node_activation[:, :n_fixed] = rng.integers(0, len(ACTIVATION_NAMES), (size, n_fixed))
+    pop.node_bias[:, :n_fixed] = rng.normal(size=(size, n_fixed))
+    pop.node_response[:, :n_fixed] = rng.uniform(0.5, 1.5, (size, n_fixed))
+    pairs = [(i, n_in + 1 + o) for i in range(n_in + 1) for o in range(n_out)]
+    pop.conn_in[:], pop.conn_out[:] = np.array(pairs).T[:, None, :]
+    pop.conn_weight[:] = rng.normal(size=pop.conn_weight.shape)
+    pop.conn_enabled[:] = pop.conn_valid[:] = True
+    pop.conn_innovation[:] = np.arange(len(pairs))
+    return pop
+
+
+def test_minimal_genomes_need_only_the_input_gemm():
+    rng = np.random.default_rng(4)
+    pop = minimal_population(rng, 6, 4, 3)
+    nets = compile_networks(pop)
+    assert nets.levels == 0 and all(leaf.size == 0 for leaf in jax.tree.leaves(nets.packed))
+    x = rng.normal(size=(5, 4)).astype(np.float32)
+    expected = reference_population(pop, x)
+    np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(jax.vmap(forward, in_axes=(0, None))(nets, x), expected, rtol=1e-4, atol=1e-4)
 
 
 def test_population_covers_the_hard_cases():
@@ -157,7 +189,7 @@ def test_population_covers_the_hard_cases():
             found["output_feeds_hidden"] |= any(
                 kind_of[a] == NODE_OUTPUT and kind_of[b] == NODE_HIDDEN
                 for a, b in zip(pop.conn_in[p][active[p]], pop.conn_out[p][active[p]]))
-        found["depth_above_3"] |= compile_networks(pop).level_node.shape[1] >= 2
+        found["depth_above_3"] |= compile_networks(pop).levels >= 2
     assert all(found.values()), found
 
 
@@ -170,6 +202,19 @@ def test_forward_population_equals_vmapped_forward_and_chunks():
     np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(forward_population(nets, x, chunk_size=5), expected, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(forward_population(nets, x[4]), expected[:, 4], rtol=1e-6, atol=1e-6)
+
+
+def test_per_genome_inputs():
+    """x (P, S, I): every genome on its own samples, as a batch of simulated arms would need."""
+    rng = np.random.default_rng(12)
+    pop = random_population(rng, 7, 3, 2, True, 16, 64, 8)
+    nets = compile_networks(pop)
+    x = rng.normal(size=(7, 9, 3)).astype(np.float32)
+    y = rng.normal(size=(7, 9, 2)).astype(np.float32)
+    expected = jax.vmap(forward)(nets, x)
+    np.testing.assert_allclose(forward_population(nets, x, chunk_size=4), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(population_loss(nets, x, y, squared_error, chunk_size=4),
+                               jnp.sum(jnp.square(expected - y), axis=(1, 2)), rtol=1e-5)
 
 
 def squared_error(prediction, target):
@@ -291,24 +336,24 @@ def test_device_steps_follow_the_deepest_network_not_the_capacity():
     pop = random_population(rng, 6, 2, 1, True, 64, 256, 6)
     nets = compile_networks(pop)
     deepest, deepest_feeder = 0, 1
+    host_depths = node_depths(pop)
     for p in range(pop.size):
         depths, incoming = reference_depths(pop, p)
+        assert {int(pop.node_id[p, n]): int(host_depths[p, n]) for n in np.flatnonzero(pop.node_valid[p])} == depths
         deepest = max(deepest, max(depths.values()))
         feeders = {s for sources in incoming.values() for s in sources if depths[s] > 0}
         deepest_feeder = max([deepest_feeder] + [depths[s] for s in feeders])
     assert deepest >= 4 and deepest_feeder >= 3
-    assert nets.level_node.shape[1] == bucket(deepest_feeder - 1)
-    hidden = int((pop.node_valid & (pop.node_kind == NODE_HIDDEN)).sum(1).max())
-    assert nets.node_mask.shape[1] == 1 + bucket(hidden)  # GEMM columns: outputs + bucketed hidden nodes
+    assert nets.levels == bucket(deepest_feeder - 1) < 64
+    assert nets.packed.tail.z_row.shape[1] == nets.levels - 1  # scan steps after the first level
 
 
-def test_bucket_is_a_small_monotone_round_up():
-    values = [bucket(n) for n in range(200)]
-    assert values[0] == 0
-    assert all(b >= n for n, b in enumerate(values))
-    assert all(b <= max(1.5 * n, n + 1) for n, b in enumerate(values) if n)
-    assert values == sorted(values)
-    assert len(set(values)) < 20
+def test_bucket_and_list_size_round_up_to_few_values():
+    values = [bucket(n) for n in range(300)]
+    assert values[0] == 0 and values == sorted(values) and len(set(values)) == 11
+    assert all(n <= b < 2 * n for n, b in enumerate(values) if n)
+    sizes = [list_size(n, 150) for n in range(2000)]
+    assert sizes[0] == 0 and sizes == sorted(sizes) and all(s % 150 == 0 and s >= n for n, s in enumerate(sizes))
 
 
 def test_cycle_is_reported_with_the_genome_index():

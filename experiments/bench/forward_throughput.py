@@ -27,7 +27,7 @@ import numpy as np
 
 from jaxneat.activations import ACTIVATION_FUNCTIONS, activation_index
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
-from jaxneat.network import compile_networks, population_loss
+from jaxneat.network import compile_networks, node_depths, population_loss
 
 ACTIVATION = "sigmoid"
 
@@ -55,55 +55,22 @@ def matmul_ceiling(sizes=(1024, 2048), repeats=5) -> dict[int, float]:
 # ---- populations -----------------------------------------------------------------------------------------
 
 
-def grown_population(rng, size, n_in, n_out, hidden_range, node_capacity, conn_capacity) -> Population:
+def grown_population(rng, size, n_in, n_out, hidden_range) -> Population:
     """Minimal genomes (inputs + bias fully connected to outputs) grown by random structural mutations.
 
     Each genome gets a random target number of hidden nodes in ``hidden_range``; add-node splits a random
     enabled connection (a->b becomes a->new (weight 1) and new->b (old weight), the old one disabled), and
     an add-connection joins a random unconnected pair that keeps the network acyclic (one per add-node).
+    Capacities are the next powers of two of the largest genome, as the evolution engine allocates them.
     """
+    genomes = [_grown_genome(rng, n_in, n_out, hidden_range) for _ in range(size)]
+    node_capacity = 1 << (max(len(kinds) for kinds, _ in genomes) - 1).bit_length()
+    conn_capacity = 1 << (max(len(conns) for _, conns in genomes) - 1).bit_length()
     act = activation_index(ACTIVATION)
     n_src = n_in + 1
-    n_fixed = n_src + n_out
     pop = Population.empty(size, node_capacity, conn_capacity)
-    for p in range(size):
-        kinds = [NODE_INPUT] * n_in + [NODE_BIAS] + [NODE_OUTPUT] * n_out
-        conns = [[i, n_src + o, float(rng.normal()), True] for i in range(n_src) for o in range(n_out)]
-        succ = {n: set() for n in range(n_fixed)}
-        for a, b, _, _ in conns:
-            succ[a].add(b)
-
-        def reaches(a, b):
-            stack, seen = [a], set()
-            while stack:
-                n = stack.pop()
-                if n == b:
-                    return True
-                if n not in seen:
-                    seen.add(n)
-                    stack.extend(succ[n])
-            return False
-
-        for _ in range(int(rng.integers(hidden_range[0], hidden_range[1] + 1))):
-            enabled = [c for c in conns if c[3]]
-            split = enabled[int(rng.integers(len(enabled)))]
-            split[3] = False
-            new = len(kinds)
-            kinds.append(NODE_HIDDEN)
-            succ[new] = {split[1]}
-            succ[split[0]].add(new)
-            conns += [[split[0], new, 1.0, True], [new, split[1], split[2], True]]
-            hidden = list(range(n_fixed, len(kinds)))
-            for _attempt in range(20):
-                a = int(rng.choice(list(range(n_src)) + hidden))
-                b = int(rng.choice(hidden + list(range(n_src, n_fixed))))
-                if a != b and b not in succ[a] and not reaches(b, a):
-                    conns.append([a, b, float(rng.normal()), True])
-                    succ[a].add(b)
-                    break
+    for p, (kinds, conns) in enumerate(genomes):
         n, c = len(kinds), len(conns)
-        if n > node_capacity or c > conn_capacity:
-            raise ValueError(f"genome {p} needs ({n}, {c}) slots, capacity ({node_capacity}, {conn_capacity})")
         pop.node_id[p, :n] = np.arange(n)
         pop.node_kind[p, :n] = kinds
         pop.node_valid[p, :n] = True
@@ -116,6 +83,45 @@ def grown_population(rng, size, n_in, n_out, hidden_range, node_capacity, conn_c
         pop.conn_valid[p, :c] = True
         pop.conn_innovation[p, :c] = np.arange(c)
     return pop
+
+
+def _grown_genome(rng, n_in, n_out, hidden_range):
+    """(node kinds, [in, out, weight, enabled] connections) of one grown genome; node ids = list indices."""
+    n_src = n_in + 1
+    n_fixed = n_src + n_out
+    kinds = [NODE_INPUT] * n_in + [NODE_BIAS] + [NODE_OUTPUT] * n_out
+    conns = [[i, n_src + o, float(rng.normal()), True] for i in range(n_src) for o in range(n_out)]
+    succ = {n: {b for a, b, _, _ in conns if a == n} for n in range(n_fixed)}
+
+    def reaches(a, b):
+        stack, seen = [a], set()
+        while stack:
+            n = stack.pop()
+            if n == b:
+                return True
+            if n not in seen:
+                seen.add(n)
+                stack.extend(succ[n])
+        return False
+
+    for _ in range(int(rng.integers(hidden_range[0], hidden_range[1] + 1))):
+        enabled = [c for c in conns if c[3]]
+        split = enabled[int(rng.integers(len(enabled)))]
+        split[3] = False
+        new = len(kinds)
+        kinds.append(NODE_HIDDEN)
+        succ[new] = {split[1]}
+        succ[split[0]].add(new)
+        conns += [[split[0], new, 1.0, True], [new, split[1], split[2], True]]
+        hidden = list(range(n_fixed, len(kinds)))
+        for _attempt in range(20):
+            a = int(rng.choice(list(range(n_src)) + hidden))
+            b = int(rng.choice(hidden + list(range(n_src, n_fixed))))
+            if a != b and b not in succ[a] and not reaches(b, a):
+                conns.append([a, b, float(rng.normal()), True])
+                succ[a].add(b)
+                break
+    return kinds, conns
 
 
 def fixed_counts(pop: Population) -> tuple[int, int]:
@@ -135,7 +141,7 @@ def dense_layout(pop: Population):
     weights = np.zeros((P, N, N), np.float32)  # [p, out, in]
     weights[p_idx, pop.conn_out[p_idx, c_idx], pop.conn_in[p_idx, c_idx]] = pop.conn_weight[p_idx, c_idx]
     fed = pop.node_valid & np.isin(pop.node_kind, [NODE_HIDDEN, NODE_OUTPUT])
-    depth = compile_networks(pop).level_node.shape[1] + 1  # iterations: the (bucketed) deepest network
+    depth = int(node_depths(pop).max())  # iterations: the deepest network
     n_in, n_out = fixed_counts(pop)
     return dict(weights=jnp.asarray(weights), bias=jnp.asarray(np.where(fed, pop.node_bias, 0)),
                 fed=jnp.asarray(fed)), depth, n_in, n_out
@@ -247,7 +253,7 @@ def main(argv=None):
           + ", ".join(f"{n}^2 {g:.1f} GFLOP/s" for n, g in ceilings.items()) + f"; using {ceiling:.1f}")
 
     rows = []
-    regression = dict(n_in=21, n_out=9, node_capacity=64, conn_capacity=320)
+    regression = dict(n_in=21, n_out=9)
     same_shape = min(args.dense_samples, samples)
     for name, hidden in (("regression min", (0, 0)), ("regression 5-20", (5, 20))):
         pop = grown_population(rng, pop_big, hidden_range=hidden, **regression)
@@ -256,7 +262,7 @@ def main(argv=None):
             rows += run_case(name, pop, (samples,), 0, repeats, args.chunk, ceiling, rng, activations=None)
     for size in (150, 1000):
         for name, hidden in (("xor min", (0, 0)), ("xor 1-5", (1, 5))):
-            pop = grown_population(rng, size, 2, 1, hidden, node_capacity=16, conn_capacity=32)
+            pop = grown_population(rng, size, 2, 1, hidden)
             rows += run_case(name, pop, (4,), 4, repeats * 20, args.chunk, ceiling, rng)
     print_table(rows)
     load_after = os.getloadavg()
