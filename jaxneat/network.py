@@ -65,8 +65,8 @@ __all__ = [
 
 
 class Levels(NamedTuple):
-    """Packed lists of ``L`` depth levels: each level's nodes, and the connections from non-input nodes
-    into them. Every array is stored as (P, L, size / P) and read as (L, size) (see ``PackedLists``)."""
+    """Packed lists of the depth levels: each level's nodes, and the connections from non-input nodes into
+    them; stored (P, levels, width) and read as (levels, list size) (see ``PackedLists``)."""
 
     z_row: jax.Array  # Z row of the node (genome * K + position)
     act: jax.Array  # its activation index
@@ -78,14 +78,13 @@ class Levels(NamedTuple):
 
 class PackedLists(NamedTuple):
     """Population-wide lists (genome-major), stored with the genome axis first so that ``Networks`` slices
-    and vmaps like every other field: a list of size P*m is stored as (P, m). The value pool of one sample
-    chunk holds the sources, the first level, the deeper levels and one row of zeros."""
+    and vmaps like every other field: a list of size n is stored as (P, ceil(n / P)) and read back as its
+    first n entries. The value pool of one sample chunk holds the sources, the levels and a row of zeros."""
 
-    source_z_row: jax.Array  # (P, m) Z row of every depth-1 node that feeds another node
+    source_z_row: jax.Array  # Z row of every depth-1 node that feeds another node
     source_act: jax.Array
-    head: Levels  # the first level (depth 2), L = 1 (0 if no genome has one)
-    tail: Levels  # the deeper levels, L = levels - 1, all of the largest size among them
-    final_src: jax.Array  # (P, m) connections from non-input nodes into outputs: source pool row
+    levels: Levels
+    final_src: jax.Array  # connections from non-input nodes into outputs: source pool row
     final_tgt: jax.Array  # output row (genome * O + output), ascending
     final_conn: jax.Array  # flat connection slot, -1 for padding
     final_resp: jax.Array  # flat position of the output
@@ -95,7 +94,7 @@ class PackedLists(NamedTuple):
     jax.tree_util.register_dataclass,
     data_fields=["conn_weight", "node_bias", "node_response", "conn_row", "conn_col", "conn_in_gemm",
                  "conn_src", "conn_inner", "node_mask", "node_act", "packed"],
-    meta_fields=["num_inputs", "num_fixed_inputs", "num_outputs", "levels", "activations"],
+    meta_fields=["num_inputs", "num_fixed_inputs", "num_outputs", "levels", "list_sizes", "activations"],
 )
 @dataclasses.dataclass(frozen=True)
 class Networks:
@@ -121,7 +120,8 @@ class Networks:
     num_inputs: int  # I, the length of x
     num_fixed_inputs: int  # I, plus 1 if the layout has a bias node
     num_outputs: int  # O
-    levels: int  # depth levels of nodes that feed other nodes, below the first (rounded up)
+    levels: int  # depth levels of nodes that feed other nodes, below the first (rounded up, at least 2)
+    list_sizes: tuple[int, int, int, int]  # packed sizes: sources, level nodes and connections, output conns
     activations: tuple[int, ...]  # activation indices the compiled code handles
 
     @property
@@ -129,10 +129,8 @@ class Networks:
         return self.conn_weight.shape[0]
 
     def _sizes(self) -> tuple[int, ...]:
-        """(levels, packed list sizes): what ``grow_from`` keeps from growing back."""
-        p = self.packed
-        return (self.levels, p.source_z_row.size, p.head.z_row.size, p.head.src.size,
-                p.tail.z_row.shape[-1] * self.size, p.tail.src.shape[-1] * self.size, p.final_src.size)
+        """(levels, list sizes): what ``grow_from`` keeps from shrinking."""
+        return (self.levels, *self.list_sizes)
 
 
 def bucket(n: int) -> int:
@@ -140,10 +138,22 @@ def bucket(n: int) -> int:
     return 0 if n <= 0 else 1 << (int(n) - 1).bit_length()
 
 
+_MIN_LIST = 256  # smallest packed list: the lists of small populations never change size (no recompiles)
+
+
 def list_size(n: int, size: int) -> int:
-    """Size of a packed list of ``n`` elements for a population of ``size``: 0, or ``size`` times a power of
-    two, so that it is stored as (size, power of two) and takes few distinct values during a run."""
-    return 0 if n <= 0 else size * bucket(-(-int(n) // size))
+    """Size of a packed list of ``n`` elements for a population of ``size``: the first of ``size`` / 8, / 4,
+    / 2, ``size`` times 1, 2, 4, 6, 8, 12, 16, 24, ... that holds ``n`` and 256. So it takes few distinct
+    values in a run, and large lists (where the work is) are at most 1.5 times (below 4 ``size``: 2 times)
+    longer than needed. Lists are never empty, so the first hidden node does not change the shapes."""
+    n = max(int(n), _MIN_LIST)
+    for fraction in (8, 4, 2):
+        if n <= -(-size // fraction):
+            return -(-size // fraction)
+    multiple = bucket(-(-n // size))
+    if multiple >= 8 and n <= size * multiple * 3 // 4:
+        multiple = multiple * 3 // 4
+    return size * multiple
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -215,16 +225,14 @@ def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.nd
     return slots[0], slots[1]
 
 
-def _depths(fed: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_edge: np.ndarray,
-            shape: tuple[int, int]) -> np.ndarray:
-    """Longest-path depth of every node (P, N): 0 for inputs and empty slots, >= 1 for the other nodes.
+def _longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_edge: np.ndarray) -> np.ndarray:
+    """``base`` (P, N) plus the longest path of edges ``src -> dst`` (flat node indices) ending at each node.
 
-    ``fed`` (P, N) marks valid non-input nodes; ``src``/``dst`` are flat node indices of the active edges.
-    Jacobi relaxation: a DAG of N nodes converges within N sweeps, while a node on a cycle exceeds depth N
-    after N sweeps, which names the cyclic genomes.
+    Jacobi relaxation: a DAG of N nodes converges within N sweeps, while a node on a cycle exceeds N after
+    N sweeps, which names the cyclic genomes.
     """
-    P, N = shape
-    base = fed.astype(np.int64).ravel()
+    P, N = base.shape
+    base = base.astype(np.int64).ravel()
     depth = base.copy()
     for _ in range(N + 1):
         new = base.copy()
@@ -235,6 +243,24 @@ def _depths(fed: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_edge: n
     cyclic = np.unique(genome_of_edge[depth[dst] > N])
     raise ValueError(f"genome {cyclic[0]}: the enabled connections contain a cycle (a feed-forward network "
                      f"must be a DAG); cyclic genomes: {cyclic.tolist()}")
+
+
+def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                   levels: int) -> np.ndarray:
+    """Level (0 .. levels-1) of every level node (P, N), between its earliest (depth - 2) and its latest
+    (``levels`` - 1 - the longest path to a node feeding no level node), so that the population's level
+    lists, which all get the size of the largest, are about equally long.
+
+    Genome p takes the fraction f_p (spread over [0, 1) by the golden ratio) of the way from earliest to
+    latest + 1, rounded down: along a connection u -> v both bounds grow by at least one, so the level
+    does too.
+    """
+    genome = np.arange(P)[:, None]
+    height = _longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N).reshape(P, N)
+    earliest, latest = depth - 2, levels - 1 - height
+    scale = 64
+    f = (genome * 40503 % 65536) * scale // 65536  # golden-ratio fractions of the scale, exact integers
+    return np.where(is_level, earliest + (latest + 1 - earliest) * f // scale, 0)
 
 
 def _rank_in_groups(group: np.ndarray, key: np.ndarray | None = None) -> np.ndarray:
@@ -284,7 +310,7 @@ def _topology(population: Population, fed: np.ndarray, n_src: int):
         p, c = np.argwhere(into_source)[0]
         raise ValueError(f"genome {p}: enabled connection slot {c} ends in an input or bias node")
     a_p, a_c = np.nonzero(active)
-    depth = _depths(fed, a_p * N + in_slot[a_p, a_c], a_p * N + out_slot[a_p, a_c], a_p, (P, N))
+    depth = _longest_paths(fed, a_p * N + in_slot[a_p, a_c], a_p * N + out_slot[a_p, a_c], a_p)
     return active, in_slot, out_slot, depth
 
 
@@ -330,73 +356,66 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     feeds = np.zeros((P, N), bool)
     feeds[e_p, e_src] = True
     s_p, s_slot = np.nonzero(feeds & (depth == 1))
-    l_p, l_slot = np.nonzero(feeds & (depth >= 2))
-    l_level = depth[l_p, l_slot] - 2
-    into_level = feeds[e_p, e_dst] & (depth[e_p, e_dst] >= 2)
+    is_level = feeds & (depth >= 2)
+    l_p, l_slot = np.nonzero(is_level)
+    into_level = is_level[e_p, e_dst]
     into_output = e_dst < n_src + n_out  # also outputs that are level nodes: they get both
     v_p, v_c, v_src, v_dst = e_p[into_level], e_c[into_level], e_src[into_level], e_dst[into_level]
     f_p, f_c, f_src, f_dst = e_p[into_output], e_c[into_output], e_src[into_output], e_dst[into_output]
 
-    floor = grow_from._sizes() if grow_from is not None else (0,) * 7
-    levels = max(bucket(int(l_level.max(initial=-1)) + 1), floor[0])
-    by_level = lambda level: np.bincount(level, minlength=max(levels, 1))
-    sizes = [list_size(n, P) for n in (len(s_p), by_level(l_level)[0], by_level(depth[v_p, v_dst] - 2)[0],
-                                      by_level(l_level)[1:].max(initial=0),
-                                      by_level(depth[v_p, v_dst] - 2)[1:].max(initial=0), len(f_p))]
-    n_sources, head_nodes, head_conns, tail_nodes, tail_conns, n_final = (
-        max(s, f) for s, f in zip(sizes, floor[1:]))
+    floor = grow_from._sizes() if grow_from is not None else (0,) * 5
+    levels = max(bucket(int(depth[l_p, l_slot].max(initial=1)) - 1), 2, floor[0])  # 2, 4, 8, ...
+    level = _spread_levels(P, N, depth, is_level, v_p * N + v_src, v_p * N + v_dst, levels)
+    l_level, v_level = level[l_p, l_slot], level[v_p, v_dst]
+    per_level = lambda lv: int(np.bincount(lv, minlength=1).max())
+    n_sources, n_level, n_conns, n_final = (
+        max(list_size(n, P), f) for n, f in zip((len(s_p), per_level(l_level), per_level(v_level), len(f_p)),
+                                                floor[1:]))
 
     # Entries in the packed lists (genome-major) and rows of the value pool.
     position = lambda slot: slot - n_src
     s_entry = np.arange(len(s_p))  # np.nonzero is genome-major already
     l_entry = _rank_in_groups(l_level, key=l_p * N + l_slot)
-    level_start = n_sources + np.r_[0, head_nodes + tail_nodes * np.arange(max(levels - 1, 0))]
-    zero_row = n_sources + min(levels, 1) * head_nodes + max(levels - 1, 0) * tail_nodes
+    zero_row = n_sources + levels * n_level
     pool_row = np.zeros((P, N), np.int64)
     pool_row[s_p, s_slot] = s_entry
-    pool_row[l_p, l_slot] = level_start[l_level] + l_entry
+    pool_row[l_p, l_slot] = n_sources + l_level * n_level + l_entry
     entry = np.zeros((P, N), np.int64)
     entry[l_p, l_slot] = l_entry
-    v_level = depth[v_p, v_dst] - 2
     v_entry = _rank_in_groups(v_level, key=entry[v_p, v_dst])
     f_row = f_p * n_out + position(f_dst)
     f_entry = _rank_in_groups(np.zeros_like(f_p), key=f_row)
 
-    def packed_list(size, entries, values, fill, level=None, n_levels=None):
-        """(P, [L,] size / P) array holding ``values`` at ``entries`` of their level's list."""
+    def packed_list(size, entries, values, fill, level=None):
+        """Genome-first storage (P, [levels,] ceil(size / P)) of the list(s) holding ``values`` at
+        ``entries`` (of their ``level``'s list)."""
+        width = -(-size // P)
         if level is None:
-            out = np.full(size, fill, np.int64)
+            out = np.full(P * width, fill, np.int64)
             out[entries] = values
-            return out.reshape(P, size // P)
-        out = np.full((n_levels, size), fill, np.int64)
-        keep = level < n_levels if n_levels else np.zeros(len(level), bool)
-        out[level[keep], entries[keep]] = values[keep]
-        return out.reshape(n_levels, P, size // P).transpose(1, 0, 2)
+            return out.reshape(P, width)
+        out = np.full((levels, P * width), fill, np.int64)
+        out[level, entries] = values
+        return out.reshape(levels, P, width).transpose(1, 0, 2)
 
-    def level_lists(first, n_levels, nodes, conns):
-        """``Levels`` of the levels first .. first + n_levels - 1."""
-        lp, ll, vl = (l_level >= first), l_level - first, v_level - first
-        vp = v_level >= first
-        node = lambda values, fill: packed_list(nodes, l_entry[lp], values[lp], fill, ll[lp], n_levels)
-        conn = lambda values, fill: packed_list(conns, v_entry[vp], values[vp], fill, vl[vp], n_levels)
-        return Levels(
-            z_row=node(l_p * K + position(l_slot), 0),
-            act=node(population.node_activation[l_p, l_slot], 0),
-            src=conn(pool_row[v_p, v_src], zero_row),
-            tgt=conn(entry[v_p, v_dst], max(nodes - 1, 0)),
-            conn=conn(v_p * C + v_c, -1),
-            resp=conn(v_p * K + position(v_dst), 0),
-        )
-
+    node = lambda values, fill: packed_list(n_level, l_entry, values, fill, l_level)
+    conn = lambda values, fill: packed_list(n_conns, v_entry, values, fill, v_level)
+    final = lambda values, fill: packed_list(n_final, f_entry, values, fill)
     packed = PackedLists(
         source_z_row=packed_list(n_sources, s_entry, s_p * K + position(s_slot), 0),
         source_act=packed_list(n_sources, s_entry, population.node_activation[s_p, s_slot], 0),
-        head=level_lists(0, min(levels, 1), head_nodes, head_conns),
-        tail=level_lists(1, max(levels - 1, 0), tail_nodes, tail_conns),
-        final_src=packed_list(n_final, f_entry, pool_row[f_p, f_src], zero_row),
-        final_tgt=packed_list(n_final, f_entry, f_row, P * n_out - 1),
-        final_conn=packed_list(n_final, f_entry, f_p * C + f_c, -1),
-        final_resp=packed_list(n_final, f_entry, f_p * K + position(f_dst), 0),
+        levels=Levels(
+            z_row=node(l_p * K + position(l_slot), 0),
+            act=node(population.node_activation[l_p, l_slot], 0),
+            src=conn(pool_row[v_p, v_src], zero_row),
+            tgt=conn(entry[v_p, v_dst], max(n_level - 1, 0)),
+            conn=conn(v_p * C + v_c, -1),
+            resp=conn(v_p * K + position(v_dst), 0),
+        ),
+        final_src=final(pool_row[f_p, f_src], zero_row),
+        final_tgt=final(f_row, P * n_out - 1),
+        final_conn=final(f_p * C + f_c, -1),
+        final_resp=final(f_p * K + position(f_dst), 0),
     )
     conn_in_gemm = active & (in_slot < n_src)
     arrays = dict(
@@ -419,6 +438,7 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
         num_fixed_inputs=n_src,
         num_outputs=n_out,
         levels=levels,
+        list_sizes=(n_sources, n_level, n_conns, n_final),
         activations=activations_used,
     )
 
@@ -467,13 +487,14 @@ def _input_weights(nets: Networks, response, bias):
     return w_in + bias[:, :, None] * (jnp.arange(nets.num_inputs + 1) == nets.num_inputs)
 
 
-def _unpack(a):
-    """Stored packed list -> list: (P, m) -> (P*m,); (P, L, m) -> (L, P*m)."""
-    return a.reshape(-1) if a.ndim == 2 else jnp.swapaxes(a, 0, 1).reshape(a.shape[1], a.shape[0] * a.shape[2])
+def _unpack(a, size: int):
+    """Stored packed list(s) -> the first ``size`` entries: (P, w) -> (size,); (P, L, w) -> (L, size)."""
+    flat = a.reshape(-1) if a.ndim == 2 else jnp.swapaxes(a, 0, 1).reshape(a.shape[1], a.shape[0] * a.shape[2])
+    return flat[..., :size]
 
 
 class _LevelArrays(NamedTuple):
-    """``Levels`` as lists (L, size), the connections' response-scaled weights in place of their slots."""
+    """``Levels`` as lists (levels, size), the connections' response-scaled weights in place of their slots."""
 
     z_row: jax.Array
     act: jax.Array
@@ -488,8 +509,7 @@ class _Dense(NamedTuple):
     w_in: jax.Array  # (P*K, I+1)
     source_z_row: jax.Array
     source_act: jax.Array
-    head: _LevelArrays
-    tail: _LevelArrays
+    levels: _LevelArrays
     final_src: jax.Array
     final_tgt: jax.Array
     final_w: jax.Array
@@ -500,25 +520,22 @@ def _population_dense(nets: Networks) -> _Dense:
     P, K = nets.node_mask.shape
     response, bias = _node_terms(nets)
     flat_weight, flat_response = nets.conn_weight.reshape(-1), response.reshape(-1)
+    n_sources, n_level, n_conns, n_final = nets.list_sizes
 
     def weights(conn, resp):
         w = flat_weight[jnp.clip(conn, 0, flat_weight.size - 1)] * flat_response[resp]
         return jnp.where(conn >= 0, w, 0.0)
 
-    def levels(lists: Levels) -> _LevelArrays:
-        lists = Levels(*map(_unpack, lists))
-        return _LevelArrays(lists.z_row, lists.act, lists.src, lists.tgt, weights(lists.conn, lists.resp))
-
     p = nets.packed
+    lv = Levels(*(_unpack(a, n_level if i < 2 else n_conns) for i, a in enumerate(p.levels)))
     return _Dense(
         w_in=_input_weights(nets, response, bias).reshape(P * K, -1),
-        source_z_row=_unpack(p.source_z_row),
-        source_act=_unpack(p.source_act),
-        head=levels(p.head),
-        tail=levels(p.tail),
-        final_src=_unpack(p.final_src),
-        final_tgt=_unpack(p.final_tgt),
-        final_w=weights(_unpack(p.final_conn), _unpack(p.final_resp)),
+        source_z_row=_unpack(p.source_z_row, n_sources),
+        source_act=_unpack(p.source_act, n_sources),
+        levels=_LevelArrays(lv.z_row, lv.act, lv.src, lv.tgt, weights(lv.conn, lv.resp)),
+        final_src=_unpack(p.final_src, n_final),
+        final_tgt=_unpack(p.final_tgt, n_final),
+        final_w=weights(_unpack(p.final_conn, n_final), _unpack(p.final_resp, n_final)),
         out_act=nets.node_act[:, :nets.num_outputs].reshape(-1),
     )
 
@@ -528,25 +545,23 @@ def _population_chunk(nets: Networks, dense: _Dense, z: jax.Array) -> jax.Array:
     P, K = nets.node_mask.shape
     O = nets.num_outputs
     S = z.shape[1]
+    n_sources, n_level, _, n_final = nets.list_sizes
     out = z.reshape(P, K, S)[:, :O].reshape(P * O, S)
-    if dense.final_src.shape[0]:
-        n_sources = dense.source_z_row.shape[0]
-        (n_head, head_nodes), (n_tail, tail_nodes) = dense.head.z_row.shape, dense.tail.z_row.shape
+    if n_final:
         pool = jnp.concatenate([_activate(z[dense.source_z_row], dense.source_act, nets.activations),
-                                jnp.zeros((n_head * head_nodes + n_tail * tail_nodes + 1, S), z.dtype)])
+                                jnp.zeros((nets.levels * n_level + 1, S), z.dtype)])
 
-        def level(pool, start, z_row, act, src, tgt, w):
-            pre = z[z_row] + jax.ops.segment_sum(w[:, None] * pool[src], tgt, num_segments=z_row.shape[0],
+        def level(pool, per_level):
+            start, z_row, act, src, tgt, w = per_level
+            pre = z[z_row] + jax.ops.segment_sum(w[:, None] * pool[src], tgt, num_segments=n_level,
                                                  indices_are_sorted=True)
             # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
             block = jax.lax.optimization_barrier(_activate(pre, act, nets.activations))
-            return jax.lax.dynamic_update_slice(pool, block, (start, 0))
+            return jax.lax.dynamic_update_slice(pool, block, (start, 0)), None
 
-        if n_head:
-            pool = level(pool, n_sources, *(a[0] for a in dense.head))
-        if n_tail:
-            starts = n_sources + head_nodes + tail_nodes * jnp.arange(n_tail)
-            pool, _ = jax.lax.scan(lambda pool, xs: (level(pool, *xs), None), pool, (starts, *dense.tail))
+        if nets.levels:
+            starts = n_sources + n_level * jnp.arange(nets.levels)
+            pool, _ = jax.lax.scan(level, pool, (starts, *dense.levels))
         out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
                                         num_segments=P * O, indices_are_sorted=True)
     return _activate(out, dense.out_act, nets.activations).reshape(P, O, S)

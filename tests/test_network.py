@@ -161,11 +161,12 @@ def minimal_population(rng, size, n_in, n_out):
     return pop
 
 
-def test_minimal_genomes_need_only_the_input_gemm():
+def test_minimal_genomes_have_only_padding_in_the_lists():
     rng = np.random.default_rng(4)
     pop = minimal_population(rng, 6, 4, 3)
     nets = compile_networks(pop)
-    assert nets.levels == 0 and all(leaf.size == 0 for leaf in jax.tree.leaves(nets.packed))
+    lists = nets.packed
+    assert np.all(np.asarray(lists.final_conn) == -1) and np.all(np.asarray(lists.levels.conn) == -1)
     x = rng.normal(size=(5, 4)).astype(np.float32)
     expected = reference_population(pop, x)
     np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-4, atol=1e-4)
@@ -280,7 +281,8 @@ def test_parameters_map_one_to_one_onto_genome_slots():
 
 
 def shape_signature(nets):
-    return tuple(leaf.shape for leaf in jax.tree.leaves(nets))
+    """What the compiled code depends on: the tree structure (with its static fields) and leaf shapes."""
+    return jax.tree.structure(nets), tuple(leaf.shape for leaf in jax.tree.leaves(nets))
 
 
 def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
@@ -294,7 +296,7 @@ def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
         return forward_population(nets, x)
 
     x = np.ones((4, 3), np.float32)
-    signatures, topologies = [], set()
+    signatures, sizes, topologies = [], [], set()
     for seed in range(2):
         nets = None
         for generation in range(5):
@@ -302,6 +304,7 @@ def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
             pop = random_population(rng, 6, 3, 2, True, 16, 64, 4)
             nets = compile_networks(pop, grow_from=nets)
             signatures.append(shape_signature(nets))
+            sizes.append((nets.levels, *nets.list_sizes))
             topologies.add((pop.conn_in.tobytes(), pop.conn_enabled.tobytes()))
             traced_forward(nets, x)
             population_loss(nets, x, np.zeros((4, 2), np.float32), squared_error, chunk_size=2)
@@ -309,8 +312,10 @@ def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
     assert len(set(signatures)) < len(signatures)  # different topologies did share compiled code
     assert len(traces) == len(set(signatures))
     assert population_loss._cache_size() == len(set(signatures))
-    for earlier, later in zip(signatures, signatures[1:5]):  # within a run shapes never shrink
-        assert all(a <= b for e, l in zip(earlier, later) for a, b in zip(e, l))
+    for run in (slice(0, 5), slice(5, 10)):  # within a run (grow_from) shapes and sizes never shrink
+        for earlier, later in zip(signatures[run], signatures[run][1:]):
+            assert all(a <= b for e, l in zip(earlier[1], later[1]) for a, b in zip(e, l))
+        assert np.all(np.diff(np.array(sizes[run]), axis=0) >= 0)
 
 
 def reference_depths(pop, p):
@@ -344,8 +349,8 @@ def test_device_steps_follow_the_deepest_network_not_the_capacity():
         feeders = {s for sources in incoming.values() for s in sources if depths[s] > 0}
         deepest_feeder = max([deepest_feeder] + [depths[s] for s in feeders])
     assert deepest >= 4 and deepest_feeder >= 3
-    assert nets.levels == bucket(deepest_feeder - 1) < 64
-    assert nets.packed.tail.z_row.shape[1] == nets.levels - 1  # scan steps after the first level
+    assert nets.levels == max(2, bucket(deepest_feeder - 1)) == 4
+    assert nets.packed.levels.z_row.shape[1] == nets.levels  # scan steps
 
 
 def test_bucket_and_list_size_round_up_to_few_values():
@@ -353,7 +358,9 @@ def test_bucket_and_list_size_round_up_to_few_values():
     assert values[0] == 0 and values == sorted(values) and len(set(values)) == 11
     assert all(n <= b < 2 * n for n, b in enumerate(values) if n)
     sizes = [list_size(n, 150) for n in range(2000)]
-    assert sizes[0] == 0 and sizes == sorted(sizes) and all(s % 150 == 0 and s >= n for n, s in enumerate(sizes))
+    assert sizes[0] == 0 and sizes == sorted(sizes) and all(s >= n for n, s in enumerate(sizes))
+    assert sorted(set(sizes)) == [300, 600, 900, 1200, 1800, 2400]
+    assert sorted(set(list_size(n, 4000) for n in range(1, 20000))) == [500, 1000, 2000, 4000, 8000, 16000, 24000]
 
 
 def test_cycle_is_reported_with_the_genome_index():
