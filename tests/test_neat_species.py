@@ -1,0 +1,147 @@
+"""Compatibility distance, speciation, fitness sharing, offspring allocation, stagnation, reproduction."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from jaxneat import stagnation
+from jaxneat.config import NEATConfig
+from jaxneat.genome import Population, minimal_population, validate
+from jaxneat.innovation import InnovationRecord
+from jaxneat.neat import NEAT
+from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
+from jaxneat.species import SpeciesSet, compatibility, speciate
+from test_neat_crossover import A, B
+
+CONFIG = NEATConfig.preset("paper", num_inputs=2, num_outputs=1)
+
+
+def brute_distance(g, h, c):
+    """Plain-Python compatibility distance of the paper."""
+    a = dict(zip(g.conn_innovation.tolist(), g.conn_weight.tolist()))
+    b = dict(zip(h.conn_innovation.tolist(), h.conn_weight.tolist()))
+    last_a, last_b = max(a, default=-1), max(b, default=-1)
+    matching = set(a) & set(b)
+    excess = sum(i > last_b for i in a if i not in b) + sum(i > last_a for i in b if i not in a)
+    disjoint = len(a) + len(b) - 2 * len(matching) - excess
+    n = max(len(a), len(b))
+    n = 1 if n < c.compatibility_normalize_min_genes else n
+    w = np.mean([abs(a[i] - b[i]) for i in matching]) if matching else 0.0
+    return (c.compatibility_excess_coefficient * excess + c.compatibility_disjoint_coefficient * disjoint) / n \
+        + c.compatibility_weight_coefficient * w
+
+
+def test_distance_matches_a_hand_computation():
+    c = CONFIG.replace(compatibility_excess_coefficient=1.3, compatibility_disjoint_coefficient=0.7)
+    pop = Population.from_genomes([A, B])
+    # E = 2 (B's 6, 7 beyond A's last innovation 5), D = 3 (A's 3, 4, 5), W = mean |0.2|, |0.4|, |0.6| = 0.4.
+    expected = 1.3 * 2 + 0.7 * 3 + 0.4 * 0.4
+    d = compatibility(pop, pop, c)
+    assert d[0, 1] == pytest.approx(expected) and d[1, 0] == pytest.approx(expected)
+    assert d[0, 0] == 0 and d[1, 1] == 0
+    normalised = compatibility(pop, pop, c.replace(compatibility_normalize_min_genes=0))
+    assert normalised[0, 1] == pytest.approx((1.3 * 2 + 0.7 * 3) / 6 + 0.4 * 0.4)
+
+
+def test_distance_symmetric_and_matches_reference_on_evolved_genomes():
+    c = CONFIG.replace(pop_size=40, node_add_prob=0.3, conn_add_prob=0.4, compatibility_normalize_min_genes=12)
+    neat = NEAT(c)
+    state = neat.init(3)
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        state, _ = neat.tell(state, rng.random(c.pop_size))
+    pop = state.population
+    d = compatibility(pop, pop, c)
+    assert np.allclose(d, d.T, atol=1e-12) and np.all(np.diag(d) == 0)
+    some = range(0, 40, 3)
+    reference = np.array([[brute_distance(pop.genome(i), pop.genome(j), c) for j in some] for i in some])
+    assert np.allclose(d[np.ix_(some, some)], reference, atol=1e-6)
+
+
+def weight_genomes(values):
+    """Genomes with the same topology whose weights all equal ``values[i]``: distance = c3 |v_i - v_j|."""
+    pop = minimal_population(len(values), 2, 1, True, 4, 4)
+    pop.conn_weight[pop.conn_valid] = np.repeat(np.asarray(values, np.float32), 3)
+    return pop
+
+
+def test_speciation_first_species_within_threshold_else_new_species():
+    c = CONFIG.replace(compatibility_weight_coefficient=1.0)
+    reps = weight_genomes([0.0, 0.8, 100.0])
+    species = SpeciesSet(ids=np.array([7, 8, 9]), created=np.zeros(3, np.int64), last_improved=np.array([4, 5, 6]),
+                         best_fitness=np.array([1.0, 2.0, 3.0]), representatives=reps, next_id=10)
+    pop = weight_genomes([0.5, 1.5, 5.0, 5.5, 10.0, 0.9, 9.5])
+    member, result = speciate(pop, species, 1.0, c, np.random.default_rng(0), generation=12)
+    # 0.5 is within 1 of both 0.0 and 0.8: the first species. 5.0 and 10.0 found species; 5.5 and 9.5 join them.
+    assert member.tolist() == [0, 1, 2, 2, 3, 0, 3]
+    assert result.ids.tolist() == [7, 8, 10, 11] and result.next_id == 12  # species 9 got no member
+    assert result.last_improved.tolist() == [4, 5, 12, 12] and result.created.tolist() == [0, 0, 12, 12]
+    assert result.best_fitness[:2].tolist() == [1.0, 2.0] and np.all(np.isneginf(result.best_fitness[2:]))
+    # Representatives are members of their species.
+    rep_values = result.representatives.conn_weight[:, 0]
+    values = pop.conn_weight[:, 0]
+    for s in range(4):
+        assert rep_values[s] in values[member == s]
+
+
+def test_fitness_sharing_and_offspring_allocation():
+    fitness = Fitness.clean(np.array([1.0, 2.0, 3.0, 4.0, 10.0]))
+    member = np.array([0, 0, 1, 1, 2])
+    adjusted = adjusted_fitness(fitness, member, 3, CONFIG)
+    assert adjusted.tolist() == [0.5, 1.0, 1.5, 2.0, 10.0]
+    shares = np.bincount(member, adjusted)
+    sizes = np.bincount(member)
+    # Exact shares 10 * [1.5, 3.5, 10] / 15 = [1, 2.33, 6.67]: floors [1, 2, 6], the remainder to the largest
+    # fraction.
+    assert allocate_offspring(shares, sizes, np.ones(3, bool), 10).tolist() == [1, 2, 7]
+    assert allocate_offspring(shares, sizes, np.array([True, True, False]), 10).tolist() == [3, 7, 0]
+    assert allocate_offspring(np.zeros(3), sizes, np.ones(3, bool), 5).tolist() == [2, 2, 1]
+    shifted = adjusted_fitness(fitness, member, 3, CONFIG.replace(fitness_offset="min"))
+    assert shifted.tolist() == [0.0, 0.5, 1.0, 1.5, 9.0]
+
+
+def test_non_finite_fitness_is_worst_and_shares_nothing():
+    fitness = Fitness.clean(np.array([3.0, np.nan, 1.0, np.inf]))
+    assert fitness.finite.tolist() == [True, False, True, False]
+    assert fitness.value.tolist() == [3.0, 1.0, 1.0, 1.0]
+    assert np.argsort(-fitness.score, kind="stable").tolist()[:2] == [0, 2]
+    adjusted = adjusted_fitness(fitness, np.array([0, 0, 1, 1]), 2, CONFIG)
+    assert adjusted.tolist() == [1.5, 0.0, 0.5, 0.0]
+    with pytest.raises(ValueError, match="fitness: negative"):
+        adjusted_fitness(Fitness.clean(np.array([-1.0, 1.0])), np.array([0, 0]), 1, CONFIG)
+
+
+def test_stagnation_and_species_elitism():
+    c = CONFIG.replace(max_stagnation=3, species_elitism=1)
+    reps = weight_genomes([0.0, 1.0, 2.0])
+    species = SpeciesSet(np.arange(3), np.zeros(3, np.int64), np.zeros(3, np.int64), np.full(3, -np.inf), reps, 3)
+    member = np.array([0, 1, 2])
+    stagnant = None
+    for generation, fitness in enumerate([[1, 5, 2], [2, 5, 2], [3, 5, 2], [4, 5, 2]]):
+        species, stagnant, value = stagnation.update(species, np.array(fitness, float), member, generation, c)
+    # Species 0 improved every generation; species 1 and 2 last improved at generation 0 (3 generations ago);
+    # species 1 is the best species and protected.
+    assert species.last_improved.tolist() == [3, 0, 0]
+    assert stagnant.tolist() == [False, False, True]
+
+
+def test_reproduce_keeps_size_copies_champions_and_selects_survivors():
+    c = CONFIG.replace(mutate_only_prob=1.0, weight_mutate_genome_prob=0.0, node_add_prob=0.0, conn_add_prob=0.0,
+                       survival_threshold=0.2)
+    pop = weight_genomes(np.arange(20) / 10)
+    member = np.array([0] * 12 + [1] * 8)
+    fitness = Fitness.clean(np.arange(20, dtype=float))
+    record = InnovationRecord.from_population(pop, next_node_id=4)
+    offspring = np.array([9, 11])
+    nxt, _ = reproduce(pop, fitness, member, offspring, c, np.random.default_rng(0), record, {})
+    validate(nxt)
+    values = nxt.conn_weight[:, 0]
+    assert nxt.size == 20
+    assert values[0] == pop.conn_weight[11, 0] and values[9] == pop.conn_weight[19, 0]  # champions first
+    # Parents: the best max(2, ceil(0.2 * size)) members: 3 of species 0 (genomes 9-11), 2 of species 1 (18, 19).
+    assert set(values[1:9]) <= set(pop.conn_weight[9:12, 0]) and set(values[10:]) <= set(pop.conn_weight[18:20, 0])
+    small = dataclasses.replace(c, elitism_min_species_size=9)  # species 1 (8 members) gets no elite
+    nxt, _ = reproduce(pop, fitness, member, offspring, small, np.random.default_rng(1), record, {})
+    assert nxt.conn_weight[0, 0] == pop.conn_weight[11, 0]
+    assert set(nxt.conn_weight[9:, 0]) <= set(pop.conn_weight[18:20, 0])
