@@ -338,7 +338,7 @@ def reference_depths(pop, p):
 def test_device_steps_follow_the_deepest_network_not_the_capacity():
     """Scan steps = depth levels of nodes that feed other nodes (the outputs then take one final step)."""
     rng = np.random.default_rng(9)
-    pop = random_population(rng, 6, 2, 1, True, 64, 256, 6)
+    pop = random_population(rng, 6, 2, 1, True, 64, 256, 10)
     nets = compile_networks(pop)
     deepest, deepest_feeder = 0, 1
     host_depths = node_depths(pop)
@@ -348,8 +348,8 @@ def test_device_steps_follow_the_deepest_network_not_the_capacity():
         deepest = max(deepest, max(depths.values()))
         feeders = {s for sources in incoming.values() for s in sources if depths[s] > 0}
         deepest_feeder = max([deepest_feeder] + [depths[s] for s in feeders])
-    assert deepest >= 4 and deepest_feeder >= 3
-    assert nets.levels == max(2, bucket(deepest_feeder - 1)) == 4
+    assert deepest >= 6 and deepest_feeder >= 5
+    assert nets.levels == bucket(deepest_feeder - 1) < 64
     assert nets.packed.levels.z_row.shape[1] == nets.levels  # scan steps
 
 
@@ -358,7 +358,7 @@ def test_bucket_and_list_size_round_up_to_few_values():
     assert values[0] == 0 and values == sorted(values) and len(set(values)) == 11
     assert all(n <= b < 2 * n for n, b in enumerate(values) if n)
     sizes = [list_size(n, 150) for n in range(2000)]
-    assert sizes[0] == 0 and sizes == sorted(sizes) and all(s >= n for n, s in enumerate(sizes))
+    assert sizes == sorted(sizes) and all(s >= max(n, 256) for n, s in enumerate(sizes))
     assert sorted(set(sizes)) == [300, 600, 900, 1200, 1800, 2400]
     assert sorted(set(list_size(n, 4000) for n in range(1, 20000))) == [500, 1000, 2000, 4000, 8000, 16000, 24000]
 
