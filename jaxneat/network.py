@@ -504,10 +504,14 @@ class _LevelArrays(NamedTuple):
 
 
 class _Dense(NamedTuple):
-    """Evaluation arrays of ``forward_population``, built inside the traced function."""
+    """Evaluation arrays of ``forward_population``, built inside the traced function. Only the rows of the
+    input GEMM that are needed are computed: the outputs, the sources and the level nodes."""
 
-    w_in: jax.Array  # (P*K, I+1)
-    source_z_row: jax.Array
+    w_in: jax.Array  # (P, K, I+1): every position (for per-genome inputs)
+    w_out: jax.Array  # (P*O, I+1)
+    w_source: jax.Array  # (sources, I+1)
+    w_level: jax.Array  # (levels * level nodes, I+1)
+    source_z_row: jax.Array  # (sources,) genome * K + position
     source_act: jax.Array
     levels: _LevelArrays
     final_src: jax.Array
@@ -528,9 +532,15 @@ def _population_dense(nets: Networks) -> _Dense:
 
     p = nets.packed
     lv = Levels(*(_unpack(a, n_level if i < 2 else n_conns) for i, a in enumerate(p.levels)))
+    w_in = _input_weights(nets, response, bias)
+    rows = w_in.reshape(P * K, -1)
+    source_z_row = _unpack(p.source_z_row, n_sources)
     return _Dense(
-        w_in=_input_weights(nets, response, bias).reshape(P * K, -1),
-        source_z_row=_unpack(p.source_z_row, n_sources),
+        w_in=w_in,
+        w_out=w_in[:, :nets.num_outputs].reshape(-1, w_in.shape[2]),
+        w_source=rows[source_z_row],
+        w_level=rows[lv.z_row.reshape(-1)],
+        source_z_row=source_z_row,
         source_act=_unpack(p.source_act, n_sources),
         levels=_LevelArrays(lv.z_row, lv.act, lv.src, lv.tgt, weights(lv.conn, lv.resp)),
         final_src=_unpack(p.final_src, n_final),
@@ -540,28 +550,41 @@ def _population_dense(nets: Networks) -> _Dense:
     )
 
 
-def _population_chunk(nets: Networks, dense: _Dense, z: jax.Array) -> jax.Array:
-    """Outputs (P, O, S) of every genome from the input GEMM ``z`` (P*K, S) of one chunk of samples."""
+def _input_terms(nets: Networks, dense: _Dense, x_t):
+    """Input-GEMM rows of one chunk (samples last) for the outputs (P*O, S), the sources and the level nodes
+    (levels, level nodes, S). Shared inputs x_t (I+1, S): one GEMM per kind of row, computing only needed
+    rows (slicing one large GEMM result is much slower on the CPU backend). Per-genome inputs x_t
+    (P, I+1, S): one batched GEMM over every position, then gathers."""
+    lv = dense.levels
+    if x_t.ndim == 2:
+        return dense.w_out @ x_t, dense.w_source @ x_t, (dense.w_level @ x_t).reshape(*lv.z_row.shape, -1)
     P, K = nets.node_mask.shape
-    O = nets.num_outputs
-    S = z.shape[1]
+    z = jnp.einsum("pki,pis->pks", dense.w_in, x_t)
+    rows = z.reshape(P * K, -1)
+    return z[:, :nets.num_outputs].reshape(-1, z.shape[2]), rows[dense.source_z_row], rows[lv.z_row]
+
+
+def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
+    """Outputs (P, O, S) of every genome for one chunk of samples (see ``_input_terms``)."""
+    P, O = nets.size, nets.num_outputs
     n_sources, n_level, _, n_final = nets.list_sizes
-    out = z.reshape(P, K, S)[:, :O].reshape(P * O, S)
+    out, z_source, z_level = _input_terms(nets, dense, x_t)
+    S = out.shape[1]
     if n_final:
-        pool = jnp.concatenate([_activate(z[dense.source_z_row], dense.source_act, nets.activations),
-                                jnp.zeros((nets.levels * n_level + 1, S), z.dtype)])
+        pool = jnp.concatenate([_activate(z_source, dense.source_act, nets.activations),
+                                jnp.zeros((nets.levels * n_level + 1, S), out.dtype)])
 
         def level(pool, per_level):
-            start, z_row, act, src, tgt, w = per_level
-            pre = z[z_row] + jax.ops.segment_sum(w[:, None] * pool[src], tgt, num_segments=n_level,
-                                                 indices_are_sorted=True)
+            start, z, act, src, tgt, w = per_level
+            pre = z + jax.ops.segment_sum(w[:, None] * pool[src], tgt, num_segments=n_level,
+                                          indices_are_sorted=True)
             # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
             block = jax.lax.optimization_barrier(_activate(pre, act, nets.activations))
             return jax.lax.dynamic_update_slice(pool, block, (start, 0)), None
 
-        if nets.levels:
-            starts = n_sources + n_level * jnp.arange(nets.levels)
-            pool, _ = jax.lax.scan(level, pool, (starts, *dense.levels))
+        lv = dense.levels
+        starts = n_sources + n_level * jnp.arange(nets.levels)
+        pool, _ = jax.lax.scan(level, pool, (starts, z_level, lv.act, lv.src, lv.tgt, lv.w))
         out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
                                         num_segments=P * O, indices_are_sorted=True)
     return _activate(out, dense.out_act, nets.activations).reshape(P, O, S)
@@ -587,14 +610,6 @@ def _chunks(x, num_inputs: int, chunk_size: int | None, leading: tuple[int, ...]
     return jnp.swapaxes(x, -1, -2), (jnp.arange(n * chunk) < S).reshape(n, chunk)
 
 
-def _population_outputs(nets: Networks, dense: _Dense, x_t) -> jax.Array:
-    """(P, O, chunk) outputs for one chunk: shared inputs (I+1, chunk) or per-genome ones (P, I+1, chunk)."""
-    P, K = nets.node_mask.shape
-    w_in = dense.w_in
-    z = w_in @ x_t if x_t.ndim == 2 else jnp.einsum("pki,pis->pks", w_in.reshape(P, K, -1), x_t).reshape(P * K, -1)
-    return _population_chunk(nets, dense, z)
-
-
 @functools.partial(jax.jit, static_argnames=("chunk_size",))
 def forward_population(nets: Networks, x, chunk_size: int | None = None) -> jax.Array:
     """Every genome on the same inputs: x (batch, I) -> (P, batch, O), x (I,) -> (P, O); or each genome on
@@ -608,7 +623,7 @@ def forward_population(nets: Networks, x, chunk_size: int | None = None) -> jax.
     leading = (nets.size,) if x.ndim == 3 else ()
     x_t, _ = _chunks(x[None] if single else x, nets.num_inputs, chunk_size, leading)
     dense = _population_dense(nets)
-    out = jax.lax.map(lambda chunk: _population_outputs(nets, dense, chunk), x_t)  # (n, P, O, chunk)
+    out = jax.lax.map(lambda chunk: _population_chunk(nets, dense, chunk), x_t)  # (n, P, O, chunk)
     n, P, O, chunk = out.shape
     out = out.transpose(1, 0, 3, 2).reshape(P, n * chunk, O)
     return out[:, 0] if single else out[:, :x.shape[-2]]
@@ -640,7 +655,7 @@ def forward(net: Networks, x) -> jax.Array:
 
 
 @functools.partial(jax.jit, static_argnames=("loss_fn", "chunk_size"))
-def population_loss(nets: Networks, x, y, loss_fn: Callable, chunk_size: int = 1024) -> jax.Array:
+def population_loss(nets: Networks, x, y, loss_fn: Callable, chunk_size: int = 256) -> jax.Array:
     """Per-genome sum over samples of ``loss_fn(prediction (O,), target)``: (P,), fused and chunked.
 
     ``x`` is (S, I), shared by all genomes, or (P, S, I), one input set per genome; ``y`` is an array (or
@@ -672,7 +687,7 @@ def population_loss(nets: Networks, x, y, loss_fn: Callable, chunk_size: int = 1
 
     def body(total, chunk_inputs):
         x_chunk, y_chunk, real = chunk_inputs
-        losses = losses_of(_population_outputs(nets, dense, x_chunk), y_chunk)
+        losses = losses_of(_population_chunk(nets, dense, x_chunk), y_chunk)
         if losses.shape != (nets.size, chunk):
             raise ValueError(f"loss_fn must return a scalar per sample; got shape {losses.shape[2:]}")
         return total + jnp.sum(jnp.where(real, losses, 0.0), axis=1), None
