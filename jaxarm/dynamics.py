@@ -20,7 +20,7 @@ import numpy as np
 
 from jaxarm._checks import as_array, as_matrix_rows
 from jaxarm.kinematics import posture, relative_trig
-from jaxarm.muscles import fiber_scalars, hill_force, muscle_paths, spanned_joints
+from jaxarm.muscles import fibers, hill_force, muscle_paths, spanned_joints
 
 
 class ArmState(NamedTuple):
@@ -90,7 +90,9 @@ def mass_matrix(p, theta):
     """Joint-space mass matrix M(theta), (3, 3) in kg m^2, symmetric positive definite (E15)."""
     theta = as_array("theta", theta, (3,), p.dtype)
     m11, m12, m13, m22, m23, m33 = _mass_entries(p, posture(theta))
-    return jnp.stack([jnp.stack([m11, m12, m13]), jnp.stack([m12, m22, m23]), jnp.stack([m13, m23, m33])])
+    mass = jnp.stack([jnp.stack([m11, m12, m13]), jnp.stack([m12, m22, m23]), jnp.stack([m13, m23, m33])])
+    # XLA may round the two copies of an off-diagonal entry differently; averaging makes M exactly symmetric.
+    return 0.5 * (mass + mass.T)
 
 
 def _solve_mass(entries, rhs):
@@ -150,15 +152,14 @@ def joint_damping_and_limit_torques(p, theta, omega):
 
 
 def _muscle_forces_and_torques(p, pose, omega, activation):
-    """Muscle forces (9 scalars, N) and the joint torques they make (3 scalars, N m), muscle by muscle."""
+    """Muscle forces (9,) in N and the joint torques they make (3 scalars, N m)."""
     spans = spanned_joints(p)
     paths = muscle_paths(p, pose)
-    forces, torques = [], [0.0, 0.0, 0.0]
-    for i, (path, (l_norm, v_norm)) in enumerate(zip(paths, fiber_scalars(p, paths, omega))):
-        force = hill_force(p.max_isometric_force_n[i], activation[i], l_norm, v_norm)
+    forces = hill_force(p.max_isometric_force_n, activation, *fibers(p, paths, omega))
+    torques = [0.0, 0.0, 0.0]
+    for i, path in enumerate(paths):
         for j in np.flatnonzero(spans[i]):  # tau_j = sum_i r_ij F_i with r = -dl/dtheta
-            torques[j] = torques[j] - path.length_gradient[j] * force
-        forces.append(force)
+            torques[j] = torques[j] - path.length_gradient[j] * forces[i]
     return forces, tuple(torques)
 
 
@@ -234,12 +235,23 @@ def _semi_implicit_euler(p, state, excitation, dt):
 
 
 def _rk4(p, state, excitation, dt):
-    k1 = _derivative(p, state, excitation)
-    k2 = _derivative(p, _moved(state, k1, 0.5 * dt), excitation)
-    k3 = _derivative(p, _moved(state, k2, 0.5 * dt), excitation)
-    k4 = _derivative(p, _moved(state, k3, dt), excitation)
-    rate = jax.tree.map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
+    # The four stages run as a loop over their coefficients, so the derivative is compiled once, not 4 times.
+    def stage(carry, coefficients):
+        previous_rate, total = carry
+        offset, weight = coefficients
+        rate = _derivative(p, _moved(state, previous_rate, offset * dt), excitation)
+        return (rate, jax.tree.map(lambda s, k: s + weight * k, total, rate)), None
+
+    zero = _derivative_zeros(state)
+    coefficients = (jnp.asarray([0.0, 0.5, 0.5, 1.0], state.activation.dtype),
+                    jnp.asarray([1.0, 2.0, 2.0, 1.0], state.activation.dtype) / 6.0)
+    (_, rate), _ = jax.lax.scan(stage, (zero, zero), coefficients)
     return _moved(state, rate, dt)
+
+
+def _derivative_zeros(state):
+    zeros = tuple(jnp.zeros_like(q) for q in state.theta.theta)
+    return ArmState(zeros, zeros, jnp.zeros_like(state.activation))
 
 
 _INTEGRATE = {"semi_implicit_euler": _semi_implicit_euler, "rk4": _rk4}

@@ -162,16 +162,15 @@ def moment_arms(p, theta):
     return -path_geometry(p, theta)[3]
 
 
-def fiber_scalars(p, paths, omega):
-    """Per muscle (l_norm, v_norm) scalars from its path and the joint velocities omega (3, rad/s)."""
+def fibers(p, paths, omega):
+    """(l_norm (9,), v_norm (9,)) of the muscles on `paths`, at joint velocities omega (3 values, rad/s)."""
     spans = spanned_joints(p)
-    fibers = []
-    for i, path in enumerate(paths):
-        l_norm = (path.length - p.tendon_slack_length_m[i]) / p.optimal_fiber_length_m[i]
-        length_rate = sum(path.length_gradient[j] * omega[j] for j in np.flatnonzero(spans[i]))
-        v_max = p.max_contraction_velocity_lopt_per_s * p.optimal_fiber_length_m[i]
-        fibers.append((l_norm, length_rate / v_max))
-    return fibers
+    lengths = jnp.stack([path.length for path in paths])
+    length_rates = jnp.stack([sum(path.length_gradient[j] * omega[j] for j in np.flatnonzero(spans[i]))
+                              for i, path in enumerate(paths)])
+    l_opt = p.optimal_fiber_length_m
+    return ((lengths - p.tendon_slack_length_m) / l_opt,
+            length_rates / (p.max_contraction_velocity_lopt_per_s * l_opt))
 
 
 def fiber_state(p, theta, omega):
@@ -181,8 +180,7 @@ def fiber_state(p, theta, omega):
     """
     theta = as_array("theta", theta, (3,), p.dtype)
     omega = as_array("omega", omega, (3,), p.dtype)
-    l_norm, v_norm = zip(*fiber_scalars(p, muscle_paths(p, posture(theta)), omega))
-    return jnp.stack(l_norm), jnp.stack(v_norm)
+    return fibers(p, muscle_paths(p, posture(theta)), omega)
 
 
 def hill_force(max_force, activation, l_norm, v_norm):

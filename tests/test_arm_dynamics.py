@@ -1,0 +1,499 @@
+"""jaxarm.dynamics: rigid-body terms against autodiff, energy conservation, integrator accuracy, the
+co-contraction stability of the chosen operating point, finiteness under any excitation, and the API's
+behaviour under jit / vmap / grad and with bad input."""
+
+import dataclasses
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import jaxarm as ja
+
+
+@pytest.fixture(autouse=True, scope="module")
+def float64_enabled():
+    with jax.enable_x64(True):
+        yield
+
+
+@pytest.fixture(scope="module")
+def p64(float64_enabled):
+    return ja.default_params(jnp.float64)
+
+
+def rom_grid(p, n, fraction=1.0):
+    lo, hi = (np.asarray(b) for b in ja.posture_bounds(p, fraction))
+    return jnp.asarray(list(itertools.product(*[np.linspace(lo[k], hi[k], n) for k in range(3)])))
+
+
+def strongly_typed(function):
+    """`function` jitted, with weakly typed array arguments (e.g. jnp.full(9, 0.5)) made strong first: jit
+    compiles separately for weak and strong types, and these tests should compile each function once."""
+    compiled = jax.jit(function)
+
+    def call(*args):
+        return compiled(*jax.tree.map(lambda x: jnp.asarray(x, jnp.asarray(x).dtype), args))
+
+    call.compiled = compiled
+    return call
+
+
+# Compiled once per module and shape: params are traced arguments, so every parameter set reuses them, and
+# every test below uses these few functions at these shapes (20 control steps, 27 or 8 arms).
+rollout = strongly_typed(ja.rollout)
+control_step = strongly_typed(ja.control_step)
+state_derivatives = strongly_typed(jax.vmap(ja.state_derivative, in_axes=(None, 0, None)))
+HELD_STEPS = 20
+
+
+@strongly_typed
+def integrate(p, state, excitation, dt, n):
+    """n physics steps of dt s with `excitation` held (n is traced: one compilation per integrator)."""
+    return jax.lax.fori_loop(0, n, lambda _, current: ja.step(p, current, excitation, dt), state)
+
+
+@strongly_typed
+def held_rollouts(p, states, activation):
+    """vmap(rollout): 20 control steps of each state (batched ArmState), every excitation at `activation`."""
+    return jax.vmap(lambda s: ja.rollout(p, s, jnp.full((HELD_STEPS, 9), activation, p.dtype)))(states)
+
+
+def settle(p, thetas, activation, seconds=6):
+    """Tracks (fields (N, 20 * seconds, ...)) from rest at each posture (27, 3) with every activation and
+    excitation held at `activation`."""
+    state = ja.ArmState(thetas, jnp.zeros_like(thetas), jnp.full((thetas.shape[0], 9), activation))
+    pieces = []
+    for _ in range(seconds):
+        track = held_rollouts(p, state, activation)
+        pieces.append(track)
+        state = jax.tree.map(lambda x: x[:, -1], track)
+    return jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *pieces)
+
+
+def linearisation(p, theta, activation, h=1e-6):
+    """d(theta', omega')/d(theta, omega) (6, 6) at rest at theta with activations frozen at `activation`, by
+    central differences in float64 (compiling an exact Jacobian of a step costs far more than this)."""
+    offsets = np.concatenate([np.eye(6), -np.eye(6)]) * h
+    states = ja.ArmState(theta + offsets[:, :3], jnp.asarray(offsets[:, 3:]), jnp.full((12, 9), activation))
+    rates = state_derivatives(p, states, jnp.full(9, activation))
+    rates = np.concatenate([np.asarray(rates.theta), np.asarray(rates.omega)], axis=1)
+    return ((rates[:6] - rates[6:]) / (2 * h)).T
+
+
+def linearised_eigenvalues(p, theta, activation):
+    """Eigenvalues (1/s) of the linearised dynamics at rest at theta."""
+    return np.linalg.eigvals(np.asarray(linearisation(p, theta, activation)))
+
+
+def equilibrium_of(p, activation):
+    """The posture that held co-contraction settles to from 27 starts across the workspace."""
+    return jnp.mean(settle(p, rom_grid(p, 3, fraction=0.9), activation).theta[:, -1], axis=0)
+
+
+def kinetic_energy(p, theta, omega):
+    return 0.5 * omega @ ja.mass_matrix(p, theta) @ omega
+
+
+# ---------------------------------------------------------------- rigid-body terms
+
+
+def test_mass_matrix_is_symmetric_positive_definite_and_equals_its_autodiff_form(p64):
+    """M = sum_k m_k J_k^T J_k + I_k j_k^T j_k with J_k the Jacobian of link k's centre of mass."""
+    def centres_of_mass(theta):
+        joints = ja.joint_positions(p64, theta)
+        direction = (joints[1:] - joints[:3]) / p64.link_lengths_m[:, None]
+        return joints[:3] + p64.com_distances_m[:, None] * direction
+
+    angular = jnp.tril(jnp.ones((3, 3)))  # link k turns with joints 1..k
+
+    def autodiff_form(theta):
+        jacobians = jax.jacfwd(centres_of_mass)(theta)  # (3 links, 2, 3 joints)
+        return sum(p64.link_masses_kg[k] * jacobians[k].T @ jacobians[k]
+                   + p64.link_inertias_kgm2[k] * jnp.outer(angular[k], angular[k]) for k in range(3))
+
+    grid = rom_grid(p64, 4)
+    mass = np.asarray(jax.jit(jax.vmap(lambda t: ja.mass_matrix(p64, t)))(grid))
+    np.testing.assert_allclose(mass, jax.jit(jax.vmap(autodiff_form))(grid), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(mass, np.swapaxes(mass, 1, 2))
+    assert np.linalg.eigvalsh(mass).min() > 1e-4
+
+
+def test_mass_matrix_at_the_reference_posture_matches_the_spec(p64):
+    spec = [[0.320, 0.083, 0.002], [0.083, 0.074, 0.008], [0.002, 0.008, 0.0030]]
+    np.testing.assert_allclose(ja.mass_matrix(p64, p64.reference_posture_rad), spec, atol=6e-4)
+
+
+def test_coriolis_equals_the_christoffel_form_from_autodiff(p64):
+    """h = (dM/dtheta . omega) omega - 1/2 grad_theta(omega^T M omega)."""
+    def christoffel_form(theta, omega):
+        dmass = jax.jacfwd(lambda t: ja.mass_matrix(p64, t))(theta)  # (3, 3, 3), last axis d/dtheta
+        return (jnp.einsum("ijk,k,j->i", dmass, omega, omega)
+                - 0.5 * jnp.einsum("jki,j,k->i", dmass, omega, omega))
+
+    thetas, omegas = rom_grid(p64, 3), jax.random.normal(jax.random.PRNGKey(1), (27, 3)) * 3.0
+    closed_form = jax.jit(jax.vmap(lambda t, w: ja.coriolis(p64, t, w)))(thetas, omegas)
+    assert np.abs(np.asarray(closed_form)).max() > 0.01
+    np.testing.assert_allclose(closed_form, jax.jit(jax.vmap(christoffel_form))(thetas, omegas), rtol=0,
+                               atol=1e-13)
+
+
+def test_free_undamped_arm_conserves_kinetic_energy(p64):
+    free = dataclasses.replace(
+        ja.default_params(jnp.float64, integrator="rk4"), max_isometric_force_n=jnp.zeros(9),
+        joint_damping_nms_per_rad=jnp.zeros(3), joint_lower_rad=jnp.full(3, -100.0),
+        joint_upper_rad=jnp.full(3, 100.0))
+    state = ja.ArmState(jnp.array([0.3, 1.2, 0.7]), jnp.array([2.0, -3.0, 5.0]), jnp.zeros(9))
+    initial = kinetic_energy(free, state.theta, state.omega)
+    for _ in range(4):  # 4 x 50 ms at 0.1 ms
+        state = integrate(free, state, jnp.zeros(9), 1e-4, 500)
+        assert float(kinetic_energy(free, state.theta, state.omega)) == pytest.approx(float(initial), rel=1e-11)
+    assert np.abs(np.asarray(state.theta - jnp.array([0.3, 1.2, 0.7]))).max() > 0.5  # it really moved
+
+
+def test_joint_torques_are_muscle_torques_plus_damping_and_stops(p64):
+    theta, omega = jnp.radians(jnp.array([5.0, 155.0, 60.0])), jnp.array([1.0, -2.0, 0.5])  # two joints past a stop
+    state = ja.ArmState(theta, omega, jnp.linspace(0.0, 1.0, 9))
+    muscle = ja.moment_arms(p64, theta).T @ ja.muscle_forces(p64, state)
+    other = ja.joint_damping_and_limit_torques(p64, theta, omega)
+    np.testing.assert_allclose(ja.joint_torques(p64, state), muscle + other, rtol=1e-13)
+    k, d = 5000.0, 20.0
+    past = np.radians([5.0, 5.0, 0.0])  # 5 deg below the shoulder's lower end, 5 deg above the elbow's upper end
+    expected = np.array([k * past[0] ** 2 - d * past[0] * 1.0, -k * past[1] ** 2 - d * past[1] * -2.0, 0.0])
+    np.testing.assert_allclose(other, expected - 0.05 * np.asarray(omega), rtol=1e-12)
+
+
+def test_joint_acceleration_solves_the_equations_of_motion(p64):
+    theta, omega, torque = jnp.array([0.9, 1.4, 0.6]), jnp.array([1.0, -2.0, 3.0]), jnp.array([3.0, -1.0, 0.4])
+    acceleration = ja.joint_acceleration(p64, theta, omega, torque)
+    residual = ja.mass_matrix(p64, theta) @ acceleration + ja.coriolis(p64, theta, omega) - torque
+    np.testing.assert_allclose(residual, 0.0, atol=1e-12)
+    state = ja.ArmState(theta, omega, jnp.full(9, 0.3))
+    rate = ja.state_derivative(p64, state, jnp.full(9, 0.7))
+    np.testing.assert_allclose(rate.omega, ja.joint_acceleration(p64, theta, omega, ja.joint_torques(p64, state)),
+                               rtol=1e-13)
+    np.testing.assert_array_equal(rate.theta, omega)
+    np.testing.assert_allclose(rate.activation, ja.activation_rate(p64, state.activation, jnp.full(9, 0.7)))
+
+
+# ---------------------------------------------------------------- activation dynamics
+
+
+def test_activation_rises_faster_than_it_falls_with_the_published_time_constants(p64):
+    def time_to(target, start, excitation):
+        a, t = jnp.full(9, start), 0.0
+        while abs(float(a[0]) - start) < abs(target - start):
+            a = a + 1e-4 * ja.activation_rate(p64, a, jnp.full(9, excitation))
+            t += 1e-4
+        return t
+
+    rise = time_to(0.632, 0.0, 1.0)
+    fall = time_to(1.0 - 0.632, 1.0, 0.0)
+    # tau_act (0.5 + 1.5 a) grows from 5 to 20 ms while rising; tau_deact / (0.5 + 1.5 a) from 20 to 80 ms
+    assert 0.005 < rise < 0.020 and 0.020 < fall < 0.080 and fall > 2 * rise
+
+
+# ---------------------------------------------------------------- rest and the operating point
+
+
+def test_no_passive_drift_at_rest_with_zero_excitation(p64):
+    track = rollout(p64, ja.rest_state(p64), jnp.zeros((20, 9)))  # 1 s
+    np.testing.assert_array_equal(track.theta[-1], p64.reference_posture_rad)
+    np.testing.assert_array_equal(track.omega[-1], np.zeros(3))
+
+
+def test_constant_co_contraction_holds_the_arm_in_one_stable_interior_equilibrium(p64):
+    """From rest anywhere in the workspace, every muscle at a (0.1, 0.2, 0.3) brings the arm to the same
+    posture, strictly inside the range of motion, and the linearised dynamics there are stable."""
+    starts = rom_grid(p64, 3, fraction=0.9)
+    lower, upper = np.asarray(p64.joint_lower_rad), np.asarray(p64.joint_upper_rad)
+    for activation in (0.1, 0.2, 0.3):
+        tracks = settle(p64, starts, activation)
+        final = np.asarray(tracks.theta[:, -1])
+        assert np.abs(np.asarray(tracks.omega[:, -1])).max() < 0.1
+        assert np.degrees(final.max(axis=0) - final.min(axis=0)).max() < 2.0
+        assert np.all(final > lower + np.radians(5.0)) and np.all(final < upper - np.radians(5.0))
+        # the way there may graze the stops, but never far
+        assert np.all(np.asarray(tracks.theta) > lower - np.radians(3.0))
+        assert np.all(np.asarray(tracks.theta) < upper + np.radians(5.0))
+        eigenvalues = linearised_eigenvalues(p64, jnp.asarray(final.mean(axis=0)), activation)
+        assert eigenvalues.real.max() < -0.5
+
+
+def test_with_fibres_at_optimal_length_co_contraction_drifts_into_the_stops(p64):
+    """The specification's warning, reproduced: the test above fails at l_norm = 1 at the reference."""
+    optimal = ja.default_params(jnp.float64, reference_fiber_length=1.0)
+    assert linearised_eigenvalues(optimal, optimal.reference_posture_rad, 0.2).real.max() > 1.0
+    tracks = settle(optimal, rom_grid(optimal, 3, fraction=0.9), 0.2)
+    final = np.asarray(tracks.theta[:, -1])
+    at_a_stop = (final > np.asarray(optimal.joint_upper_rad) - 0.01) | (final < np.asarray(optimal.joint_lower_rad)
+                                                                      + 0.01)
+    assert at_a_stop.any(axis=1).mean() > 0.5
+
+
+def test_a_perturbation_of_the_co_contraction_equilibrium_decays(p64):
+    equilibrium = equilibrium_of(p64, 0.2)
+    kicks = equilibrium + jnp.radians(3.0) * jnp.asarray(list(itertools.product([-1.0, 0.0, 1.0], repeat=3)))
+    tracks = settle(p64, kicks, 0.2, seconds=3).theta
+    offsets = np.degrees(np.abs(np.asarray(tracks - equilibrium)).max(axis=2))
+    assert offsets[:, 0].max() > 1.0 and offsets[:, -1].max() < 0.05
+
+
+def test_single_muscles_can_drive_each_joint_to_both_ends_of_its_range(p64):
+    """The ascending-limb operating point still leaves the muscles strong enough to cross the range."""
+    groups = {(0, 1): [0], (0, -1): [1], (1, 1): [2], (1, -1): [3], (2, 1): [6], (2, -1): [7]}
+    lower, upper = np.asarray(p64.joint_lower_rad), np.asarray(p64.joint_upper_rad)
+    for (joint, direction), muscles in groups.items():
+        excitation = jnp.zeros(9).at[jnp.asarray(muscles)].set(1.0)
+        theta = np.asarray(rollout(p64, ja.rest_state(p64), jnp.tile(excitation, (20, 1))).theta[:, joint])
+        if direction > 0:
+            assert theta.max() > upper[joint] - np.radians(5.0)
+        else:
+            assert theta.min() < lower[joint] + np.radians(5.0)
+
+
+# ---------------------------------------------------------------- integration
+
+
+def test_integrators_converge_to_a_fine_rk4_reference(p64):
+    """200 ms of one muscle at full excitation from rest (the wrist flexor hits its stop), sampled every 50 ms:
+    semi-implicit Euler is first order (halving dt halves the error), RK4 at its default 2 ms is within 0.1 deg
+    of RK4 at 0.1 ms."""
+    rk4 = ja.default_params(jnp.float64, integrator="rk4")
+    for muscle in (6, 2):
+        excitation = jnp.zeros(9).at[muscle].set(1.0)
+        runs = {"reference": (rk4, 1e-4), "rk4": (rk4, 2e-3), "euler": (p64, 1e-3), "euler_half": (p64, 5e-4)}
+        states = {name: ja.rest_state(p64) for name in runs}
+        errors = {name: 0.0 for name in runs}
+        for _ in range(4):
+            for name, (p, dt) in runs.items():
+                states[name] = integrate(p, states[name], excitation, dt, round(0.05 / dt))
+            for name in runs:
+                gap = np.degrees(np.abs(np.asarray(states[name].theta - states["reference"].theta)).max())
+                errors[name] = max(errors[name], gap)
+        moved = np.asarray(states["reference"].theta - p64.reference_posture_rad)
+        assert np.degrees(np.abs(moved).max()) > 45.0
+        assert errors["euler"] < 4.0 and 1.6 < errors["euler"] / errors["euler_half"] < 2.4
+        assert errors["rk4"] < 0.1
+
+
+def test_float32_follows_float64(p64):
+    excitations = jax.random.uniform(jax.random.PRNGKey(4), (20, 9)) * 0.3
+    track64 = rollout(p64, ja.rest_state(p64), excitations)
+    p32 = ja.default_params(jnp.float32)
+    track32 = rollout(p32, ja.rest_state(p32), excitations.astype(jnp.float32))
+    assert track32.theta.dtype == jnp.float32 and track32.activation.dtype == jnp.float32
+    assert np.abs(np.asarray(track64.theta[-1] - track64.theta[0])).max() > 0.1
+    np.testing.assert_allclose(np.asarray(track32.theta, np.float64), track64.theta, atol=1e-3)
+
+
+@jax.jit
+def final_states(p, thetas, omegas, excitations):
+    def one(theta, omega, excitation):
+        return ja.rollout(p, ja.ArmState(theta, omega, jnp.zeros(9, p.dtype)),
+                          jnp.tile(excitation, (40, 1)))  # 2 s
+    return jax.vmap(one)(thetas, omegas, excitations)
+
+
+def assert_finite_and_inside(p, tracks, overshoot_deg=15.0):
+    for field in tracks:
+        assert np.all(np.isfinite(np.asarray(field)))
+    margin = np.radians(overshoot_deg)
+    assert np.all(np.asarray(tracks.theta) > np.asarray(p.joint_lower_rad) - margin)
+    assert np.all(np.asarray(tracks.theta) < np.asarray(p.joint_upper_rad) + margin)
+    assert np.all((np.asarray(tracks.activation) >= 0) & (np.asarray(tracks.activation) <= 1))
+
+
+FUZZ_BATCH = 8  # arms per call of final_states in both tests below, so it compiles once
+
+
+def test_every_corner_of_the_excitation_cube_stays_finite_and_inside_the_stops():
+    p32 = ja.default_params(jnp.float32)
+    corners = jnp.asarray(list(itertools.product([0.0, 1.0], repeat=9)), jnp.float32)  # all 512
+    starts = rom_grid(p32, 2).astype(jnp.float32)  # the 8 corners of the range of motion
+    for chunk in range(0, 512, FUZZ_BATCH):  # each excitation from one ROM corner, each ROM corner 64 times
+        tracks = final_states(p32, starts, jnp.zeros((FUZZ_BATCH, 3), jnp.float32), corners[chunk:chunk + 8])
+        assert_finite_and_inside(p32, tracks)
+
+
+case = st.tuples(st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3),
+                 st.lists(st.floats(-4.0, 4.0), min_size=3, max_size=3),
+                 st.lists(st.floats(-0.5, 1.5), min_size=9, max_size=9))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.lists(case, min_size=FUZZ_BATCH, max_size=FUZZ_BATCH))
+def test_fuzzed_postures_velocities_and_excitations_stay_finite(cases):
+    p32 = ja.default_params(jnp.float32)
+    where, omega, excitation = (np.asarray(x, np.float32) for x in zip(*cases))
+    lower, upper = np.asarray(p32.joint_lower_rad), np.asarray(p32.joint_upper_rad)
+    theta = lower + where * (upper - lower)
+    tracks = final_states(p32, jnp.asarray(theta, jnp.float32), jnp.asarray(omega), jnp.asarray(excitation))
+    assert_finite_and_inside(p32, tracks)
+
+
+def test_excitations_outside_the_unit_interval_are_clipped(p64):
+    state = ja.ArmState(p64.reference_posture_rad, jnp.zeros(3), jnp.full(9, 0.5))
+    excitations = jnp.full((20, 9), 3.0).at[::2].set(-2.0).at[:, 4].set(0.3)
+    np.testing.assert_array_equal(rollout(p64, state, excitations).omega,
+                                  rollout(p64, state, jnp.clip(excitations, 0.0, 1.0)).omega)
+    for outside, inside in ((2.0, 1.0), (-1.0, 0.0)):
+        np.testing.assert_array_equal(control_step(p64, state, jnp.full(9, outside)).theta,
+                                      control_step(p64, state, jnp.full(9, inside)).theta)
+        np.testing.assert_array_equal(integrate(p64, state, jnp.full(9, outside), 1e-3, 1).activation,
+                                      integrate(p64, state, jnp.full(9, inside), 1e-3, 1).activation)
+        np.testing.assert_array_equal(ja.activation_rate(p64, state.activation, jnp.full(9, outside)),
+                                      ja.activation_rate(p64, state.activation, jnp.full(9, inside)))
+
+
+def test_semi_implicit_euler_step_and_control_step_as_substeps(p64):
+    state = ja.ArmState(p64.reference_posture_rad, jnp.array([0.2, -0.1, 0.3]), jnp.full(9, 0.1))
+    excitation = jnp.linspace(0.0, 0.5, 9)
+    rate = ja.state_derivative(p64, state, excitation)
+    for dt in (1e-3, 3e-4):
+        new = integrate(p64, state, excitation, dt, 1)
+        np.testing.assert_allclose(new.omega, state.omega + dt * rate.omega, rtol=1e-14)
+        np.testing.assert_allclose(new.theta, state.theta + dt * new.omega, rtol=1e-14)
+        np.testing.assert_allclose(new.activation, state.activation + dt * rate.activation, rtol=1e-14)
+    stepped = integrate(p64, state, excitation, 1e-3, p64.substeps)
+    for a, b in zip(stepped, control_step(p64, state, excitation)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+def test_rollout_returns_the_state_after_each_control_step(p64):
+    excitations = jnp.full((20, 9), 0.2).at[5:].set(0.4)
+    track = rollout(p64, ja.rest_state(p64), excitations)
+    assert track.theta.shape == (20, 3) and track.omega.shape == (20, 3) and track.activation.shape == (20, 9)
+    state = ja.rest_state(p64)
+    for t in range(3):
+        state = control_step(p64, state, excitations[t])
+        np.testing.assert_allclose(track.theta[t], state.theta, rtol=1e-14)
+
+
+def test_rest_state_and_joint_limits(p64):
+    rest = ja.rest_state(p64)
+    np.testing.assert_array_equal(rest.theta, p64.reference_posture_rad)
+    assert not np.any(np.asarray(rest.omega)) and not np.any(np.asarray(rest.activation))
+    np.testing.assert_array_equal(ja.rest_state(p64, [0.5, 0.6, 0.7]).theta, [0.5, 0.6, 0.7])
+    lower, upper = ja.joint_limits(p64)
+    np.testing.assert_allclose(np.degrees(lower), [10.0, 5.0, 5.0])
+    np.testing.assert_allclose(np.degrees(upper), [150.0, 150.0, 100.0])
+
+
+def test_grad_of_a_rollout_matches_finite_differences(p64):
+    state = ja.rest_state(p64)
+
+    def hand_distance(excitations):
+        final = ja.rollout(p64, state, excitations).theta[-1]
+        return jnp.sum(jnp.square(ja.endpoint(p64, final) - jnp.array([-0.2, 0.4])))
+
+    loss_and_gradient = jax.jit(jax.value_and_grad(hand_distance))
+    excitations = jnp.full((3, 9), 0.15)
+    _, gradient = loss_and_gradient(excitations)
+    direction = jax.random.normal(jax.random.PRNGKey(2), excitations.shape)
+    h = 1e-6
+    numeric = (loss_and_gradient(excitations + h * direction)[0]
+               - loss_and_gradient(excitations - h * direction)[0]) / (2 * h)
+    assert float(jnp.abs(gradient).max()) > 0
+    assert float(jnp.vdot(gradient, direction)) == pytest.approx(float(numeric), rel=1e-5)
+
+
+def test_every_public_function_works_under_jit_vmap_and_grad(p64):
+    """Every public function at a state past two soft stops with stretched muscles: vmapped it equals its
+    unbatched value, and its gradient is finite and matches central differences. The scans (control_step,
+    rollout) have their own tests: vmap against one rollout per arm, grad against finite differences."""
+    outputs = {
+        "joint_positions": lambda t, w, a: ja.joint_positions(p64, t),
+        "endpoint": lambda t, w, a: ja.endpoint(p64, t),
+        "endpoint_jacobian": lambda t, w, a: ja.endpoint_jacobian(p64, t),
+        "muscle_lengths": lambda t, w, a: ja.muscle_lengths(p64, t),
+        "muscle_attachment_points": lambda t, w, a: ja.muscle_attachment_points(p64, t)[1],
+        "moment_arms": lambda t, w, a: ja.moment_arms(p64, t),
+        "fiber_state": lambda t, w, a: ja.fiber_state(p64, t, w)[1],
+        "muscle_forces": lambda t, w, a: ja.muscle_forces(p64, ja.ArmState(t, w, a)),
+        "active_force_gain": lambda t, w, a: ja.active_force_gain(p64, t, w),
+        "passive_muscle_force": lambda t, w, a: ja.passive_muscle_force(p64, t),
+        "joint_torques": lambda t, w, a: ja.joint_torques(p64, ja.ArmState(t, w, a)),
+        "joint_damping_and_limit_torques": lambda t, w, a: ja.joint_damping_and_limit_torques(p64, t, w),
+        "mass_matrix": lambda t, w, a: ja.mass_matrix(p64, t),
+        "coriolis": lambda t, w, a: ja.coriolis(p64, t, w),
+        "joint_acceleration": lambda t, w, a: ja.joint_acceleration(p64, t, w, jnp.ones(3)),
+        "activation_rate": lambda t, w, a: ja.activation_rate(p64, a, jnp.full(9, 0.6)),
+        "state_derivative": lambda t, w, a: ja.state_derivative(p64, ja.ArmState(t, w, a), jnp.full(9, 0.6)).omega,
+        "step": lambda t, w, a: ja.step(p64, ja.ArmState(t, w, a), jnp.full(9, 0.6)).theta,
+        "force_curves": lambda t, w, a: ja.force_length(a) * ja.force_velocity(a - 0.5) + ja.passive_force(a + 1),
+    }
+    point = (jnp.radians(jnp.array([5.0, 152.0, 60.0])), jnp.array([0.3, -0.2, 0.5]), jnp.linspace(0.1, 0.9, 9))
+    directions = tuple(jax.random.normal(key, x.shape)
+                       for key, x in zip(jax.random.split(jax.random.PRNGKey(5), 3), point))
+    spread = (jnp.linspace(-0.3, 0.3, 8)[:, None], jnp.linspace(-1.0, 1.0, 8)[:, None], 0.0)
+    batch = tuple(x + s * jnp.ones((8,) + x.shape) for x, s in zip(point, spread))
+    item = tuple(x[3] for x in batch)
+    h = 1e-6
+    # Eager vmap and grad (op by op) keep this test fast; jit is exercised by every other test.
+    for name, function in outputs.items():
+        np.testing.assert_allclose(jax.vmap(function)(*batch)[3], function(*item), rtol=1e-12, atol=1e-15,
+                                   err_msg=name)
+        total = lambda t, w, a: jnp.sum(function(t, w, a))  # noqa: E731
+        gradient = jax.grad(total, argnums=(0, 1, 2))(*point)
+        assert all(np.all(np.isfinite(np.asarray(g))) for g in gradient), name
+        directional = sum(float(jnp.vdot(g, d)) for g, d in zip(gradient, directions))
+        plus = total(*(x + h * d for x, d in zip(point, directions)))
+        minus = total(*(x - h * d for x, d in zip(point, directions)))
+        assert directional == pytest.approx(float(plus - minus) / (2 * h), rel=1e-5, abs=1e-6), name
+    assert float(jnp.abs(outputs["passive_muscle_force"](*point)).max()) > 0
+    assert float(jnp.abs(outputs["joint_damping_and_limit_torques"](*point)).max()) > 1.0
+
+
+def test_vmap_of_rollout_equals_one_rollout_per_arm(p64):
+    thetas = rom_grid(p64, 3, fraction=0.5)
+    states = ja.ArmState(thetas, jnp.zeros_like(thetas), jnp.full((27, 9), 0.2))
+    batched = held_rollouts(p64, states, 0.25)
+    for k in (0, 13, 26):
+        single = rollout(p64, jax.tree.map(lambda x: x[k], states), jnp.full((20, 9), 0.25))
+        for a, b in zip(single, jax.tree.map(lambda x: x[k], batched)):
+            np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13)
+
+
+def test_outputs_keep_the_params_dtype_even_with_x64_enabled():
+    p32 = ja.default_params(jnp.float32)
+    state = ja.rest_state(p32)
+    outputs = [ja.joint_positions(p32, state.theta), ja.endpoint_jacobian(p32, state.theta),
+               ja.moment_arms(p32, state.theta), *ja.fiber_state(p32, state.theta, state.omega),
+               ja.muscle_forces(p32, state), ja.passive_muscle_force(p32, state.theta),
+               ja.joint_torques(p32, state), ja.mass_matrix(p32, state.theta), ja.coriolis(p32, state.theta, state.omega),
+               ja.activation_rate(p32, state.activation, jnp.ones(9)), *rollout(p32, state, jnp.ones((20, 9)))]
+    assert {str(x.dtype) for x in outputs} == {"float32"}
+
+
+def test_rollout_compiles_once_per_shape(p64):
+    rollout(p64, ja.rest_state(p64), jnp.zeros((20, 9)))
+    compiled = rollout.compiled._cache_size()
+    for seed in range(3):
+        other = ja.default_params(jnp.float64, reference_fiber_length=0.85 + 0.05 * seed)
+        rollout(other, ja.rest_state(other, jnp.full(3, 0.5 + seed)), jnp.full((20, 9), 0.1 * seed))
+    assert rollout.compiled._cache_size() == compiled
+
+
+def test_bad_shapes_raise_naming_the_argument(p64):
+    rest = ja.rest_state(p64)
+    with pytest.raises(ValueError, match=r"excitation must have shape \(9,\), got \(3,\)"):
+        ja.step(p64, rest, jnp.zeros(3))
+    with pytest.raises(ValueError, match=r"state.theta must have shape \(3,\), got \(4,\)"):
+        ja.control_step(p64, rest._replace(theta=jnp.zeros(4)), jnp.zeros(9))
+    with pytest.raises(ValueError, match=r"state.activation must have shape \(9,\)"):
+        ja.joint_torques(p64, rest._replace(activation=jnp.zeros((1, 9))))
+    with pytest.raises(ValueError, match=r"excitations must have shape \(T, 9\) with T >= 1, got \(9,\)"):
+        ja.rollout(p64, rest, jnp.zeros(9))
+    with pytest.raises(ValueError, match=r"excitations must have shape \(T, 9\)"):
+        ja.rollout(p64, rest, jnp.zeros((5, 8)))
+    with pytest.raises(ValueError, match=r"torque must have shape \(3,\)"):
+        ja.joint_acceleration(p64, rest.theta, rest.omega, jnp.zeros(9))
+    with pytest.raises(ValueError, match=r"theta must have shape \(3,\)"):
+        ja.mass_matrix(p64, jnp.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"state.omega must have shape \(3,\), got \(2,\)"):
+        jax.jit(lambda s: ja.step(p64, s, jnp.zeros(9)))(rest._replace(omega=jnp.zeros(2)))
