@@ -69,7 +69,8 @@ def observe(p, state: jaxarm.ArmState, target, previous_excitation=None) -> Obse
                        target - hand, previous)
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["params"], meta_fields=["apply", "config"])
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["params"],
+                   meta_fields=["apply", "config", "population_axes"])
 @dataclasses.dataclass(frozen=True)
 class Policy:
     """A controller stage: `apply(config, params, obs, *args)`.
@@ -79,12 +80,15 @@ class Policy:
 
     `apply` should be a module-level function and `config` a hashable value (a frozen dataclass, a tuple,
     None): both are static, so equal ones reuse the compiled loop. `params` is a pytree of arrays; in
-    `run_reaches_population` its leaves carry a leading population axis.
+    `run_reaches_population` the leaves selected by `population_axes` (a `jax.vmap` in_axes prefix of
+    `params`: 0 = all leaves, (0, None) = the first element only, e.g. network weights but not the arm)
+    carry a leading population axis.
     """
 
     apply: Callable
     config: Any
     params: Any
+    population_axes: Any = 0
 
     def __call__(self, obs: Observation, *args):
         return self.apply(self.config, self.params, obs, *args)
@@ -192,12 +196,14 @@ def run_reaches_population(p, position_angle: Policy, angle_activation: Policy, 
     population: which stage's `params` carry the leading population axis P: "position_angle",
     "angle_activation" or "both" (then both have the same P). Every member runs all n targets.
     """
-    axes = {"position_angle": (0, None), "angle_activation": (None, 0), "both": (0, 0)}
-    if population not in axes:
-        raise ValueError(f"population must be one of {', '.join(axes)}, got {population!r}")
+    choices = {"position_angle": (True, False), "angle_activation": (False, True), "both": (True, True)}
+    if population not in choices:
+        raise ValueError(f"population must be one of {', '.join(choices)}, got {population!r}")
     start, targets = _check(p, start_state, targets, steps, epsilon_m)
+    axes = tuple(policy.population_axes if batched else None
+                 for policy, batched in zip((position_angle, angle_activation), choices[population]))
     return _run_population(p, position_angle, angle_activation, start, targets, steps,
-                           jnp.asarray(epsilon_m, p.dtype), axes[population])
+                           jnp.asarray(epsilon_m, p.dtype), axes)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -205,18 +211,20 @@ def run_reaches_population(p, position_angle: Policy, angle_activation: Policy, 
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _network_position_angle(features, net, obs):
-    return features.decode(forward(net, features.encode(obs)))
+def _network_position_angle(features, params, obs):
+    net, p = params
+    return features.decode(forward(net, features.encode(obs, p)))
 
 
-def _network_angle_activation(features, net, obs, dtheta):
-    return features.decode(forward(net, features.encode(obs, dtheta)))
+def _network_angle_activation(features, params, obs, dtheta):
+    net, p = params
+    return features.decode(forward(net, features.encode(obs, dtheta, p)))
 
 
-def network_policy(net, features) -> Policy:
+def network_policy(net, features, p) -> Policy:
     """A NEAT network (`jaxneat.network.Networks` of one genome, or of P genomes for
     `run_reaches_population`) as a policy stage, with the input/output scaling `features`
-    (`experiments.features.PositionAngleFeatures` or `AngleActivationFeatures`)."""
+    (`experiments.features.PositionAngleFeatures` or `AngleActivationFeatures`) for the arm `p`."""
     from experiments.features import AngleActivationFeatures, PositionAngleFeatures
 
     if isinstance(features, PositionAngleFeatures):
@@ -229,4 +237,4 @@ def network_policy(net, features) -> Policy:
     if net.num_inputs != features.num_inputs or net.num_outputs != features.num_outputs:
         raise ValueError(f"network has {net.num_inputs} inputs and {net.num_outputs} outputs; the features "
                          f"need {features.num_inputs} and {features.num_outputs}")
-    return Policy(apply, features, net)
+    return Policy(apply, features, (net, p), population_axes=(0, None))

@@ -42,6 +42,7 @@ The network scaling is applied later, by `experiments.features`.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -60,6 +61,22 @@ from experiments.control import observe, run_reaches
 from experiments.features import AA_INPUT_BLOCKS, BLOCK_SIZES, PAPER_AA_INPUTS, block_columns
 
 FORMAT_VERSION = 1
+
+# Module-level jitted batch helpers: built once, so every builder call with the same shapes reuses them.
+spread_targets = jax.jit(jaxarm.spread_targets, static_argnums=(1, 2, 3, 4))
+sample_workspace = jax.jit(jaxarm.sample_workspace, static_argnums=(2, 3))
+_control_steps = jax.jit(jax.vmap(jaxarm.control_step, in_axes=(None, 0, 0)))
+_dls_steps = jax.jit(jax.vmap(reference.dls_step, in_axes=(None, 0, 0, None, None)))
+_teacher = jax.jit(jax.vmap(reference.classical_activation, in_axes=(None, 0, 0, 0, None, None)),
+                   static_argnums=(5,))
+
+
+@jax.jit
+def _observation_blocks(p, states, previous, dtheta):
+    obs = jax.vmap(lambda s, e: observe(p, s, jnp.zeros(2, p.dtype), e))(states, previous)
+    return {"theta": obs.theta, "omega": obs.omega, "activation": obs.activation,
+            "previous_excitation": obs.previous_excitation, "fiber_length": obs.fiber_length,
+            "fiber_velocity": obs.fiber_velocity, "dtheta": dtheta}
 
 
 class Dataset(NamedTuple):
@@ -156,6 +173,10 @@ def _make(kind, blocks, output_block, inputs, targets, params, p):
     return dataset
 
 
+def _traced_gains(p, gains):
+    return reference.Gains(*(jnp.asarray(g, p.dtype) for g in gains))
+
+
 def _check_positive_int(name, value, minimum=1):
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
@@ -190,10 +211,23 @@ def position_angle_paper(p, *, n_targets=31, steps=200, max_step_deg=5.0, dampin
     _check_fraction("range_fraction", range_fraction, open_zero=True)
     if not max_step_deg > 0 or not noise_deg >= 0:
         raise ValueError(f"max_step_deg must be > 0 and noise_deg >= 0, got {max_step_deg}, {noise_deg}")
-    targets, _ = jaxarm.spread_targets(p, n_targets, range_fraction, seed)
+    targets, _ = spread_targets(p, n_targets, float(range_fraction), int(seed), 4096)
     start = p.reference_posture_rad if start_theta_rad is None else jnp.asarray(start_theta_rad, p.dtype)
     max_step = math.radians(max_step_deg)
     noise = math.radians(noise_deg) * jax.random.normal(jax.random.PRNGKey(seed), (n_targets, steps, 3), p.dtype)
+    theta, rel, labels = _tracks(p, start, targets, noise, jnp.asarray(max_step, p.dtype),
+                                 jnp.asarray(damping_m, p.dtype))
+    params = dict(n_targets=n_targets, steps=steps, max_step_deg=float(max_step_deg), damping_m=float(damping_m),
+                  noise_deg=float(noise_deg), range_fraction=float(range_fraction),
+                  start_theta_rad=np.asarray(start, np.float64).tolist(), seed=int(seed),
+                  targets_m=np.asarray(targets, np.float64).tolist())
+    return _make("position_angle_paper", ("theta", "target_rel"), "dtheta",
+                 {"theta": theta.reshape(-1, 3), "target_rel": rel.reshape(-1, 2)}, labels.reshape(-1, 3), params, p)
+
+
+@jax.jit
+def _tracks(p, start, targets, noise, max_step, damping_m):
+    """(theta, target - hand, clean DLS label) along noisy DLS tracks: fields (targets, steps, ...)."""
     lower, upper = jaxarm.joint_limits(p)
 
     def track(target, track_noise):
@@ -205,13 +239,7 @@ def position_angle_paper(p, *, n_targets=31, steps=200, max_step_deg=5.0, dampin
 
         return jax.lax.scan(one, start, track_noise)[1]
 
-    theta, rel, labels = jax.jit(jax.vmap(track))(targets, noise)
-    params = dict(n_targets=n_targets, steps=steps, max_step_deg=float(max_step_deg), damping_m=float(damping_m),
-                  noise_deg=float(noise_deg), range_fraction=float(range_fraction),
-                  start_theta_rad=np.asarray(start, np.float64).tolist(), seed=int(seed),
-                  targets_m=np.asarray(targets, np.float64).tolist())
-    return _make("position_angle_paper", ("theta", "target_rel"), "dtheta",
-                 {"theta": theta.reshape(-1, 3), "target_rel": rel.reshape(-1, 2)}, labels.reshape(-1, 3), params, p)
+    return jax.vmap(track)(targets, noise)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -224,8 +252,11 @@ def calibrate_max_excitation(p, max_step_deg=5.0, iterations=30, state=None):
     joint it moves most by max_step_deg in one control step, from `state` (default: rest at the reference
     posture, a = 0), by bisection on [0, 1] (1 if even full excitation rotates less)."""
     state = jaxarm.rest_state(p) if state is None else state
-    target = math.radians(max_step_deg)
+    return np.asarray(_calibrate(p, state, jnp.asarray(math.radians(max_step_deg), p.dtype), iterations), np.float64)
 
+
+@functools.partial(jax.jit, static_argnums=(3,))
+def _calibrate(p, state, target, iterations):
     def rotation(muscle, level):
         excitation = jnp.zeros(9, p.dtype).at[muscle].set(level)
         return jnp.max(jnp.abs(jaxarm.control_step(p, state, excitation).theta - state.theta))
@@ -240,7 +271,7 @@ def calibrate_max_excitation(p, max_step_deg=5.0, iterations=30, state=None):
         (_, high), _ = jax.lax.scan(halve, (jnp.zeros((), p.dtype), jnp.ones((), p.dtype)), None, length=iterations)
         return jnp.where(rotation(muscle, jnp.ones((), p.dtype)) >= target, high, 1.0)
 
-    return np.asarray(jax.jit(jax.vmap(bisect))(jnp.arange(9)), np.float64)
+    return jax.vmap(bisect)(jnp.arange(9))
 
 
 def _sample_states(p, key, n, range_fraction, max_speed_rad_s, near_rest_fraction, near_rest_scale, activation_max):
@@ -254,13 +285,6 @@ def _sample_states(p, key, n, range_fraction, max_speed_rad_s, near_rest_fractio
     omega = omega * jnp.where(jax.random.uniform(k_rest, (n, 1)) < near_rest_fraction, near_rest_scale, 1.0)
     activation = jax.random.uniform(k_act, (n, 9), p.dtype) * jnp.asarray(activation_max, p.dtype)
     return jaxarm.ArmState(theta, omega, activation)
-
-
-def _observation_blocks(p, states, previous, dtheta):
-    obs = jax.vmap(lambda s, e: observe(p, s, jnp.zeros(2, p.dtype), e))(states, previous)
-    return {"theta": obs.theta, "omega": obs.omega, "activation": obs.activation,
-            "previous_excitation": obs.previous_excitation, "fiber_length": obs.fiber_length,
-            "fiber_velocity": obs.fiber_velocity, "dtheta": dtheta}
 
 
 def angle_activation_paper(p, *, levels=(0.0, 0.5, 1.0), max_excitation=None, max_step_deg=5.0,
@@ -295,7 +319,7 @@ def angle_activation_paper(p, *, levels=(0.0, 0.5, 1.0), max_excitation=None, ma
     else:
         start = _sample_states(p, jax.random.PRNGKey(seed), n, range_fraction, max_speed_rad_s, near_rest_fraction,
                                near_rest_scale, max_excitation)
-    after = jax.jit(jax.vmap(lambda s, e: jaxarm.control_step(p, s, e)))(start, excitations)
+    after = _control_steps(p, start, excitations)
     blocks = _observation_blocks(p, start, jnp.zeros((n, 9), p.dtype), after.theta - start.theta)
     params = dict(levels=list(levels), max_excitation=max_excitation.tolist(), max_step_deg=float(max_step_deg),
                   states=states, range_fraction=float(range_fraction), max_speed_rad_s=float(max_speed_rad_s),
@@ -310,7 +334,7 @@ def _loop_states(p, key, n_reaches, steps, range_fraction, gains, iterations):
     k_start, k_target = jax.random.split(key)
     lower, upper = jaxarm.posture_bounds(p, range_fraction)
     starts = jax.random.uniform(k_start, (n_reaches, 3), p.dtype, lower, upper)
-    targets, _ = jaxarm.sample_workspace(p, k_target, n_reaches, range_fraction)
+    targets, _ = sample_workspace(p, k_target, n_reaches, float(range_fraction))
     start = jaxarm.ArmState(starts, jnp.zeros((n_reaches, 3), p.dtype), jnp.zeros((n_reaches, 9), p.dtype))
     pa, aa = reference.reference_controller(p, gains, iterations=iterations)
     traj = run_reaches(p, pa, aa, start, targets, steps, epsilon_m=0.0)
@@ -327,8 +351,8 @@ def _commands(p, key, theta, max_step, dls_fraction, small_fraction, small_scale
     in the +-max_step box, a small_fraction of those scaled by small_scale."""
     n = theta.shape[0]
     k_target, k_box, k_kind, k_small = jax.random.split(key, 4)
-    targets, _ = jaxarm.sample_workspace(p, k_target, n, range_fraction)
-    dls = jax.vmap(lambda q, t: reference.dls_step(p, q, t, max_step, damping_m))(theta, targets)
+    targets, _ = sample_workspace(p, k_target, n, float(range_fraction))
+    dls = _dls_steps(p, theta, targets, jnp.asarray(max_step, p.dtype), jnp.asarray(damping_m, p.dtype))
     box = jax.random.uniform(k_box, (n, 3), p.dtype, -max_step, max_step)
     box = box * jnp.where(jax.random.uniform(k_small, (n, 1)) < small_fraction, small_scale, 1.0)
     return jnp.where(jax.random.uniform(k_kind, (n, 1)) < dls_fraction, dls, box)
@@ -371,8 +395,7 @@ def angle_activation_working(p, *, n_random=60_000, n_loop=40_000, loop_steps=60
     max_step = math.radians(max_step_deg)
     dtheta = _commands(p, k_command, states.theta, max_step, dls_fraction, small_fraction, small_scale,
                        loop_range_fraction, damping_m)
-    teacher = jax.jit(jax.vmap(lambda q, w, d: reference.classical_activation(p, q, w, d, gains, iterations)))
-    labels = teacher(states.theta, states.omega, dtheta)
+    labels = _teacher(p, states.theta, states.omega, dtheta, _traced_gains(p, gains), int(iterations))
     blocks = _observation_blocks(p, states, previous, dtheta)
     params = dict(n_random=n_random, n_loop=n_loop, loop_reaches=n_reaches, loop_steps=loop_steps,
                   range_fraction=float(range_fraction), loop_range_fraction=float(loop_range_fraction),
@@ -398,11 +421,11 @@ def position_activation(p, *, n_targets=10, range_fraction=0.7, activation_floor
     _check_fraction("range_fraction", range_fraction, open_zero=True)
     if not 0.0 <= activation_floor < 1.0:
         raise ValueError(f"activation_floor must be in [0, 1), got {activation_floor!r}")
-    hands, postures = jaxarm.spread_targets(p, n_targets, range_fraction, seed)
-    gains = reference.Gains(0.0, 0.0, activation_floor, regularisation)
-    zero = jnp.zeros(3, p.dtype)
-    hold = jax.jit(jax.vmap(lambda q: reference.classical_activation(p, q, zero, zero, gains, iterations)))
+    hands, postures = spread_targets(p, n_targets, float(range_fraction), int(seed), 4096)
+    gains = _traced_gains(p, reference.Gains(0.0, 0.0, activation_floor, regularisation))
+    zeros = jnp.zeros((n_targets, 3), p.dtype)
+    activations = _teacher(p, postures, zeros, zeros, gains, int(iterations))
     params = dict(n_targets=n_targets, range_fraction=float(range_fraction), activation_floor=float(activation_floor),
                   regularisation=float(regularisation), iterations=int(iterations), seed=int(seed),
                   postures_rad=np.asarray(postures, np.float64).tolist())
-    return _make("position_activation", ("target",), "excitation", {"target": hands}, hold(postures), params, p)
+    return _make("position_activation", ("target",), "excitation", {"target": hands}, activations, params, p)

@@ -12,6 +12,9 @@ Input blocks (name: size, physical unit -> network unit):
 - fiber_length: 9, l_M / l_opt -> (l - fiber_length_center) / fiber_length_range
 - fiber_velocity: 9, v_M / v_max -> v / fiber_velocity_scale
 - dtheta: 3, rad -> dtheta / max_step_rad (-1 .. 1)
+- fiber_length_change: 9, the command in muscle coordinates: l(theta + dtheta) - l(theta) in l_opt
+  (from the arm's geometry, the paper's eq. (1)) -> / fiber_length_change_scale; negative = the muscle
+  must shorten. Computed from theta and dtheta, so datasets need not store it.
 - target_rel: 2, m -> "linear": rel / target_scale_m; "saturating": rel / max(|rel|, target_scale_m), i.e.
   linear within target_scale_m of the hand and a unit direction beyond, which matches the damped
   least-squares step: proportional near the target, saturated at max_step_rad far from it.
@@ -26,17 +29,20 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 BLOCK_SIZES = {
     "theta": 3, "omega": 3, "activation": 9, "previous_excitation": 9, "fiber_length": 9,
     "fiber_velocity": 9, "dtheta": 3, "target_rel": 2, "hand": 2, "target": 2, "excitation": 9,
+    "fiber_length_change": 9,
 }
 PAPER_AA_INPUTS = ("fiber_length", "fiber_velocity", "dtheta")  # the paper's 21 inputs (Fig. 7)
 WORKING_AA_INPUTS = ("theta", "omega", "dtheta")  # the BC teacher is a function of these only
 AA_INPUT_BLOCKS = ("theta", "omega", "activation", "previous_excitation", "fiber_length", "fiber_velocity",
-                   "dtheta")
+                   "dtheta")  # what Angle-Activation datasets store
+DERIVED_BLOCKS = {"fiber_length_change": ("theta", "dtheta")}  # computed by the features from these
 TARGET_TRANSFORMS = ("linear", "saturating")
 
 
@@ -112,14 +118,14 @@ class PositionAngleFeatures:
         theta = _theta_unit(jnp.asarray(theta, jnp.float32), self.theta_lower_rad, self.theta_upper_rad)
         return jnp.concatenate([theta, rel], axis=-1)
 
-    def encode(self, obs):
+    def encode(self, obs, p=None):
         return self.encode_arrays(obs.theta, obs.target_rel)
 
     def decode(self, y):
         """dtheta (rad) from network outputs y (..., 3)."""
         return self.max_step_rad * jnp.clip(y, -1.0, 1.0)
 
-    def training_arrays(self, dataset):
+    def training_arrays(self, dataset, p=None):
         """(inputs (S, 5), targets (S, 3)) in network units from a Position-Angle dataset."""
         blocks = dataset_blocks(dataset, ("theta", "target_rel"))
         return (np.asarray(self.encode_arrays(blocks["theta"], blocks["target_rel"])),
@@ -140,15 +146,17 @@ class AngleActivationFeatures:
     fiber_length_center: float = 0.9
     fiber_length_range: float = 0.35
     fiber_velocity_scale: float = 0.05
+    fiber_length_change_scale: float = 0.02
 
     num_outputs = 9
 
     def __post_init__(self):
-        bad = [b for b in self.inputs if b not in AA_INPUT_BLOCKS]
+        known = AA_INPUT_BLOCKS + tuple(DERIVED_BLOCKS)
+        bad = [b for b in self.inputs if b not in known]
         if bad or not self.inputs or len(set(self.inputs)) != len(self.inputs):
-            raise ValueError(f"inputs must be distinct names from {AA_INPUT_BLOCKS}, got {self.inputs}")
-        if "dtheta" not in self.inputs:
-            raise ValueError("inputs must include 'dtheta' (the commanded joint rotation)")
+            raise ValueError(f"inputs must be distinct names from {known}, got {self.inputs}")
+        if "dtheta" not in self.inputs and "fiber_length_change" not in self.inputs:
+            raise ValueError("inputs must include 'dtheta' or 'fiber_length_change' (the commanded rotation)")
         if len(self.excitation_scale) != 9 or not all(s > 0 for s in self.excitation_scale):
             raise ValueError(f"excitation_scale must be 9 positive numbers, got {self.excitation_scale}")
 
@@ -158,19 +166,35 @@ class AngleActivationFeatures:
 
     @classmethod
     def for_arm(cls, p, inputs=WORKING_AA_INPUTS, excitation_scale=1.0, max_step_deg=5.0, omega_scale_rad_s=2.0,
-                fiber_length_range=0.35, fiber_velocity_scale=0.05):
+                fiber_length_range=0.35, fiber_velocity_scale=0.05, fiber_length_change_scale=0.02):
         """excitation_scale: a number or 9 numbers (e.g. `datasets.calibrate_max_excitation(p)`); the fibre
         length centre is the arm's operating point (l_M / l_opt at the reference posture)."""
         return cls(tuple(inputs), _floats(p.joint_lower_rad, 3, "theta_lower_rad"),
                    _floats(p.joint_upper_rad, 3, "theta_upper_rad"), _floats(excitation_scale, 9, "excitation_scale"),
                    math.radians(max_step_deg), float(omega_scale_rad_s), _reference_fiber_length(p),
-                   float(fiber_length_range), float(fiber_velocity_scale))
+                   float(fiber_length_range), float(fiber_velocity_scale), float(fiber_length_change_scale))
 
-    def encode_values(self, values: dict):
-        """Network inputs (..., I) from {block: physical array (..., size)} for every block of `inputs`."""
+    @property
+    def stored_blocks(self):
+        """The physical blocks the inputs are computed from (derived blocks replaced by their sources)."""
+        needed = []
+        for block in self.inputs:
+            for name in DERIVED_BLOCKS.get(block, (block,)):
+                if name not in needed:
+                    needed.append(name)
+        return tuple(needed)
+
+    def encode_values(self, values: dict, p=None):
+        """Network inputs (..., I) from {block: physical array (..., size)} for every block of
+        `stored_blocks`; `p` (the arm) is needed for fiber_length_change."""
         scale = jnp.asarray(self.excitation_scale, jnp.float32)
         parts = []
         for block in self.inputs:
+            if block == "fiber_length_change":
+                if p is None:
+                    raise ValueError("the fiber_length_change input needs the arm params p")
+                parts.append(fiber_length_change(p, values["theta"], values["dtheta"]) / self.fiber_length_change_scale)
+                continue
             x = jnp.asarray(values[block], jnp.float32)
             if block == "theta":
                 x = _theta_unit(x, self.theta_lower_rad, self.theta_upper_rad)
@@ -187,19 +211,34 @@ class AngleActivationFeatures:
             parts.append(x)
         return jnp.concatenate(parts, axis=-1)
 
-    def encode(self, obs, dtheta):
-        values = {b: dtheta if b == "dtheta" else getattr(obs, b) for b in self.inputs}
-        return self.encode_values(values)
+    def encode(self, obs, dtheta, p=None):
+        values = {b: dtheta if b == "dtheta" else getattr(obs, b) for b in self.stored_blocks}
+        return self.encode_values(values, p)
 
     def decode(self, y):
         """Excitations (..., 9) in [0, 1] from network outputs y (..., 9)."""
         return jnp.clip(jnp.asarray(self.excitation_scale, jnp.float32) * y, 0.0, 1.0)
 
-    def training_arrays(self, dataset):
-        """(inputs (S, I), targets (S, 9)) in network units from an Angle-Activation dataset."""
-        values = dataset_blocks(dataset, self.inputs)
-        return (np.asarray(self.encode_values(values)),
+    def training_arrays(self, dataset, p=None):
+        """(inputs (S, I), targets (S, 9)) in network units from an Angle-Activation dataset (`p`: the arm,
+        needed for fiber_length_change)."""
+        values = dataset_blocks(dataset, self.stored_blocks)
+        return (np.asarray(self.encode_values(values, p)),
                 np.asarray(dataset.targets / np.asarray(self.excitation_scale, np.float32), np.float32))
+
+
+def fiber_length_change(p, theta, dtheta):
+    """l(theta + dtheta) - l(theta) (..., 9) in l_opt: the commanded rotation in muscle coordinates."""
+    import jaxarm
+
+    def one(q, dq):
+        zero = jnp.zeros(3, p.dtype)
+        return jaxarm.fiber_state(p, q + dq, zero)[0] - jaxarm.fiber_state(p, q, zero)[0]
+
+    theta, dtheta = jnp.asarray(theta, p.dtype), jnp.asarray(dtheta, p.dtype)
+    batch = theta.shape[:-1]
+    flat = jax.vmap(one)(theta.reshape(-1, 3), jnp.broadcast_to(dtheta, theta.shape).reshape(-1, 3))
+    return flat.reshape(*batch, 9).astype(jnp.float32)
 
 
 def _reference_fiber_length(p):

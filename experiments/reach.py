@@ -23,6 +23,7 @@ import jaxarm
 
 HOLD_STEPS = 10
 TOLERANCE_M = 0.01
+_sample_workspace = jax.jit(jaxarm.sample_workspace, static_argnums=(2, 3))
 
 
 def _errors(trajectory, targets):
@@ -124,7 +125,7 @@ def held_out_targets(p, n, seed=12345, exclude=None, min_distance_m=0.01, range_
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"n must be an integer >= 1, got {n!r}")
     exclude = np.zeros((0, 2)) if exclude is None else np.asarray(exclude, np.float64).reshape(-1, 2)
-    hands, _ = jaxarm.sample_workspace(p, jax.random.PRNGKey(seed), 4 * n + 64, range_fraction)
+    hands, _ = _sample_workspace(p, jax.random.PRNGKey(seed), 4 * n + 64, float(range_fraction))
     hands = np.asarray(hands, np.float64)
     if exclude.size:
         distance = np.linalg.norm(hands[:, None, :] - exclude[None, :, :], axis=-1).min(axis=1)

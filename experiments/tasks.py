@@ -71,12 +71,13 @@ class RegressionTask:
     the last call are in `task.components`.
 
     dataset: an `experiments.datasets.Dataset`; features: its network scaling
-    (`experiments.features.PositionAngleFeatures` / `AngleActivationFeatures`); weights: (S,) or None.
+    (`experiments.features.PositionAngleFeatures` / `AngleActivationFeatures`); weights: (S,) or None;
+    p: the arm (needed by the fiber_length_change input).
     """
 
-    def __init__(self, dataset, features, weights=None, chunk_size=1024):
+    def __init__(self, dataset, features, weights=None, chunk_size=1024, p=None):
         self.features = features
-        inputs, targets = features.training_arrays(dataset)
+        inputs, targets = features.training_arrays(dataset, p)
         self.inputs = jnp.asarray(inputs)
         self.targets = targets
         self.weights = weights
@@ -119,7 +120,7 @@ class ClosedLoopTask:
         self.components = {}
 
     def evaluate(self, nets) -> FitnessResult:
-        traj = run_reaches_population(self.p, self.position_angle, network_policy(nets, self.features),
+        traj = run_reaches_population(self.p, self.position_angle, network_policy(nets, self.features, self.p),
                                       self.start_state, self.targets, self.steps, self.epsilon_m)
         cost, nonfinite = closed_loop_cost(traj.error_m, self.hold_steps, self.tolerance_m, self.cap_m)
         held = jnp.all(traj.error_m[-self.hold_steps:] < self.tolerance_m, axis=0)
