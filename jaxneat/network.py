@@ -10,16 +10,19 @@ node's depth (longest path from the inputs; 1 for a node fed only by inputs or b
 runs only as many steps as the population's deepest network. ``forward_population`` then works per chunk of
 samples, with the samples on the minor axis so that every gather moves a contiguous row of samples:
 
-1. One GEMM for the whole population gives every connection fed by an input or the bias node, plus the node
-   biases: ``Z = W_in (P*K, I+1) @ [x; 1] (I+1, S)``, K = node capacity minus the inputs. In NEAT networks
-   most connections come from the inputs, so this is most of the work.
+1. The input GEMM: every connection fed by an input or the bias node, plus the node biases, is a row of
+   ``W_in (P*K, I+1)`` (K = node capacity minus the inputs) times ``[x; 1] (I+1, S)``. In NEAT networks most
+   connections come from the inputs, so this is most of the work; only the rows that are needed are
+   multiplied: the outputs, the sources and the level nodes below.
 2. Only nodes that feed another node need a value inside the network: the depth-1 ones ("sources") are
-   activated from their ``Z`` row, the deeper ones ("level nodes") one ``lax.scan`` step per depth, each
-   step gathering the values of their non-input sources.
-3. Every output is ``activation(Z + its connections from non-input nodes)`` in one final step.
+   activated straight from their GEMM row, the deeper ones ("level nodes") one ``lax.scan`` step per level,
+   each step gathering the values of their non-input sources.
+3. Every output is ``activation(its GEMM row + its connections from non-input nodes)`` in one final step.
 
 The host packs the sources, each level's nodes and connections, and the connections into outputs of all
-genomes into population-wide lists, so padding follows the population's totals rather than its widest genome.
+genomes into population-wide lists, so padding follows the population's totals rather than its widest
+genome. A level node may sit anywhere between its depth and the latest level its consumers allow; the host
+spreads them so that the levels' lists (which share one size) are about equally long.
 ``forward`` (one genome, e.g. under ``jax.vmap``) evaluates instead every connection from a non-input node
 once per depth step (Jacobi sweeps over the genome's own slots): simpler, independent of the packing, and
 what the tests compare the packed lists against.
@@ -32,9 +35,10 @@ one onto genome slots, and disabled or empty slots get zero gradient. Swap param
 ``node_response``) into the population's arrays of the same name (``jaxneat.neat.replace_parameters`` does so
 for chosen genomes of a run): slots without effect are never changed by a gradient step.
 
-Compiled code is reused across generations and seeds: array shapes depend only on P, the capacities N and C,
-the number of depth levels rounded up to a power of two, and the packed list sizes rounded up to P times a
-power of two (:func:`list_size`). Pass the previous generation as ``grow_from`` and sizes only grow in a run.
+Compiled code is reused across generations and seeds: array shapes and static fields depend only on P, the
+capacities N and C, the activation set, the number of levels (a power of two, at least 2) and the packed
+list sizes (a few values per order of magnitude, at least 256: :func:`list_size`). Pass the previous
+generation as ``grow_from`` and they only grow during a run.
 """
 
 from __future__ import annotations
@@ -183,7 +187,8 @@ def _fixed_layout(population: Population) -> tuple[int, int, int]:
         fixed = getattr(population, name)[:, :n_fixed]
         bad = np.flatnonzero(np.any(fixed != fixed[0], axis=1) | ~population.node_valid[:, :n_fixed].all(1))
         if bad.size:
-            raise ValueError(f"genome {bad[0]}: fixed node slots 0..{n_fixed - 1} ({name}) differ from genome 0")
+            raise ValueError(f"genome {bad[0]}: fixed node slots 0..{n_fixed - 1} ({name}) differ from "
+                             "genome 0")
     rest_kind = population.node_kind[:, n_fixed:]
     bad = np.argwhere(population.node_valid[:, n_fixed:] & (rest_kind != NODE_HIDDEN))
     if bad.size:
@@ -225,7 +230,8 @@ def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.nd
     return slots[0], slots[1]
 
 
-def _longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_edge: np.ndarray) -> np.ndarray:
+def _longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                   genome_of_edge: np.ndarray) -> np.ndarray:
     """``base`` (P, N) plus the longest path of edges ``src -> dst`` (flat node indices) ending at each node.
 
     Jacobi relaxation: a DAG of N nodes converges within N sweeps, while a node on a cycle exceeds N after
@@ -245,8 +251,8 @@ def _longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of
                      f"must be a DAG); cyclic genomes: {cyclic.tolist()}")
 
 
-def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                   levels: int) -> np.ndarray:
+def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src: np.ndarray,
+                   dst: np.ndarray, levels: int) -> np.ndarray:
     """Level (0 .. levels-1) of every level node (P, N), between its earliest (depth - 2) and its latest
     (``levels`` - 1 - the longest path to a node feeding no level node), so that the population's level
     lists, which all get the size of the largest, are about equally long.
@@ -256,7 +262,7 @@ def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src:
     does too.
     """
     genome = np.arange(P)[:, None]
-    height = _longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N).reshape(P, N)
+    height = _longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N)
     earliest, latest = depth - 2, levels - 1 - height
     scale = 64
     f = (genome * 40503 % 65536) * scale // 65536  # golden-ratio fractions of the scale, exact integers
@@ -465,8 +471,9 @@ def with_parameters(nets: Networks, conn_weight=None, node_bias=None, node_respo
 def _activate(z, act, activations):
     """Row r of ``z`` (rows, ...) through activation ``act[r]``, for the static set ``activations``."""
     out = ACTIVATION_FUNCTIONS[activations[-1]](z)
+    act = act.reshape(act.shape + (1,) * (z.ndim - act.ndim))
     for a in activations[:-1]:
-        out = jnp.where(act.reshape(act.shape + (1,) * (z.ndim - act.ndim)) == a, ACTIVATION_FUNCTIONS[a](z), out)
+        out = jnp.where(act == a, ACTIVATION_FUNCTIONS[a](z), out)
     return out
 
 

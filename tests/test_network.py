@@ -246,6 +246,14 @@ def test_gradients_match_finite_differences_of_the_reference():
 
     grad_w, grad_b = jax.grad(loss, argnums=(0, 1))(nets.conn_weight, nets.node_bias)
 
+    def loss_one_by_one(conn_weight, node_bias):  # the same loss through vmap(forward)
+        outputs = jax.vmap(forward, in_axes=(0, None))(with_parameters(nets, conn_weight, node_bias), x)
+        return jnp.sum(jnp.square(outputs - y))
+
+    for got, expected in zip(jax.grad(loss_one_by_one, argnums=(0, 1))(nets.conn_weight, nets.node_bias),
+                             (grad_w, grad_b)):
+        np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-6)
+
     def reference_loss(p, population):
         return sum(float(np.sum((reference_forward(population, p, s) - t) ** 2)) for s, t in zip(x, y))
 
@@ -261,7 +269,8 @@ def test_gradients_match_finite_differences_of_the_reference():
                 getattr(moved, field)[p, slot] += sign * eps
                 shifted.append(reference_loss(p, moved))
             numeric = (shifted[0] - shifted[1]) / (2 * eps)
-            np.testing.assert_allclose(grad[p, slot], numeric, rtol=2e-3, atol=2e-4, err_msg=f"{field}[{p},{slot}]")
+            np.testing.assert_allclose(grad[p, slot], numeric, rtol=2e-3, atol=2e-4,
+                                       err_msg=f"{field}[{p},{slot}]")
 
 
 def test_parameters_map_one_to_one_onto_genome_slots():
@@ -344,7 +353,8 @@ def test_device_steps_follow_the_deepest_network_not_the_capacity():
     host_depths = node_depths(pop)
     for p in range(pop.size):
         depths, incoming = reference_depths(pop, p)
-        assert {int(pop.node_id[p, n]): int(host_depths[p, n]) for n in np.flatnonzero(pop.node_valid[p])} == depths
+        valid = np.flatnonzero(pop.node_valid[p])
+        assert {int(pop.node_id[p, n]): int(host_depths[p, n]) for n in valid} == depths
         deepest = max(deepest, max(depths.values()))
         feeders = {s for sources in incoming.values() for s in sources if depths[s] > 0}
         deepest_feeder = max([deepest_feeder] + [depths[s] for s in feeders])
@@ -360,7 +370,8 @@ def test_bucket_and_list_size_round_up_to_few_values():
     sizes = [list_size(n, 150) for n in range(2000)]
     assert sizes == sorted(sizes) and all(s >= max(n, 256) for n, s in enumerate(sizes))
     assert sorted(set(sizes)) == [300, 600, 900, 1200, 1800, 2400]
-    assert sorted(set(list_size(n, 4000) for n in range(1, 20000))) == [500, 1000, 2000, 4000, 8000, 16000, 24000]
+    large = sorted(set(list_size(n, 4000) for n in range(1, 20000)))
+    assert large == [500, 1000, 2000, 4000, 8000, 16000, 24000]
 
 
 def test_cycle_is_reported_with_the_genome_index():

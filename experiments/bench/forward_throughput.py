@@ -11,7 +11,9 @@ and sample). The ceiling is ``jax.jit(a @ b)`` on float32 square matrices, measu
 Populations: minimal genomes (every input and the bias connected to every output) and genomes grown from
 them by random add-node / add-connection mutations (this script's own, to ~5-20 hidden nodes).
 
-Run: ``python -m experiments.bench.forward_throughput`` (``--quick`` for a short smoke run).
+Run: ``python -m experiments.bench.forward_throughput`` (``--quick`` for a short smoke run). Columns: time per
+call (median), useful GFLOP/s, that as a fraction of the matmul ceiling (wall clock), the same per CPU second of
+this process (steadier on a shared machine), first-call time (compile), host ``compile_networks`` time.
 """
 
 from __future__ import annotations
@@ -27,28 +29,35 @@ import numpy as np
 
 from jaxneat.activations import ACTIVATION_FUNCTIONS, activation_index
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
-from jaxneat.network import compile_networks, node_depths, population_loss
+from jaxneat.network import compile_networks, forward, node_depths, population_loss
 
 ACTIVATION = "sigmoid"
 
 
-def median_seconds(fn, repeats: int) -> float:
+def median_seconds(fn, repeats: int) -> tuple[float, float]:
+    """Median wall time and median process CPU time (all threads) of ``fn()``, after one warm-up call.
+
+    On a shared machine the CPU time is the steadier of the two: other processes slow the wall clock down
+    but do not add to this process's CPU time (apart from cache and memory contention).
+    """
     jax.block_until_ready(fn())
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn())
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return statistics.median(wall), statistics.median(cpu)
 
 
-def matmul_ceiling(sizes=(1024, 2048), repeats=5) -> dict[int, float]:
-    """GFLOP/s of jit(a @ b), float32, per matrix size."""
+def matmul_ceiling(sizes=(1024, 2048), repeats=5) -> dict[int, tuple[float, float]]:
+    """GFLOP per wall second and per CPU second of jit(a @ b), float32, per matrix size."""
     matmul = jax.jit(lambda a, b: a @ b)
     out = {}
     for n in sizes:
         a = jnp.asarray(np.random.default_rng(0).normal(size=(n, n)), jnp.float32)
-        out[n] = 2 * n ** 3 / median_seconds(lambda: matmul(a, a), repeats) / 1e9
+        wall, cpu = median_seconds(lambda: matmul(a, a), repeats)
+        out[n] = (2 * n ** 3 / wall / 1e9, 2 * n ** 3 / cpu / 1e9)
     return out
 
 
@@ -180,9 +189,10 @@ def squared_error(prediction, target):
     return jnp.sum(jnp.square(prediction - target))
 
 
-def run_case(name, pop, sample_counts, dense_samples, repeats, chunk, ceiling, rng, activations=(ACTIVATION,)):
-    """Table rows for one population: the levels layout at each sample count, then (if ``dense_samples``)
-    the naive dense layout."""
+def run_case(name, pop, sample_counts, dense_samples, repeats, chunk, ceiling, rng, activations=(ACTIVATION,),
+             vmapped_forward=False):
+    """Table rows for one population: the levels layout (``population_loss``) at each sample count, then
+    (if ``dense_samples``) the naive dense layout and (if ``vmapped_forward``) ``vmap(forward)``."""
     n_in, n_out = fixed_counts(pop)
     enabled = int((pop.conn_valid & pop.conn_enabled).sum())
     hidden = float((pop.node_valid & (pop.node_kind == NODE_HIDDEN)).sum(1).mean())
@@ -195,10 +205,11 @@ def run_case(name, pop, sample_counts, dense_samples, repeats, chunk, ceiling, r
         start = time.perf_counter()
         jax.block_until_ready(call())
         compile_s = time.perf_counter() - start
-        seconds = median_seconds(call, repeats)
-        useful = 2.0 * enabled * S / seconds / 1e9
+        wall, cpu = median_seconds(call, repeats)
+        useful = 2.0 * enabled * S / 1e9
         rows.append(dict(case=name, layout=layout, P=pop.size, S=S, io=f"{n_in}->{n_out}", hidden=hidden,
-                         conns=enabled / pop.size, seconds=seconds, gflops=useful, ceiling=useful / ceiling,
+                         conns=enabled / pop.size, seconds=wall, gflops=useful / wall,
+                         ceiling=useful / wall / ceiling[0], cpu_ceiling=useful / cpu / ceiling[1],
                          compile_s=compile_s, host_s=host_s))
 
     def data(S):
@@ -215,20 +226,25 @@ def run_case(name, pop, sample_counts, dense_samples, repeats, chunk, ceiling, r
         dense = jax.jit(dense_loss, static_argnums=(3, 4, 5, 6))
         timed_row(f"dense N={pop.node_capacity} x{depth}", dense_samples,
                   lambda: dense(layout, x, y, depth, n_in, n_out, min(chunk, dense_samples)))
+    if vmapped_forward:
+        x, y = data(sample_counts[0])
+        outputs = jax.vmap(forward, (0, None))
+        loss = jax.jit(lambda nets, x, y: jnp.sum(jnp.square(outputs(nets, x) - y), (1, 2)))
+        timed_row("vmap(forward)", sample_counts[0], lambda: loss(nets, x, y))
     return rows
 
 
 def print_table(rows):
-    header = (f"{'case':14s} {'layout':22s} {'P':>5s} {'S':>6s} {'I->O':>6s} {'hid':>5s} {'conns':>6s} "
-              f"{'time/call':>11s} {'GFLOP/s':>8s} {'ceiling':>8s} {'jit s':>6s} {'host s':>6s}")
+    header = (f"{'case':15s} {'layout':19s} {'P':>5s} {'S':>6s} {'I->O':>6s} {'hid':>5s} {'conns':>6s} "
+              f"{'time/call':>11s} {'GFLOP/s':>8s} {'ceiling':>8s} {'cpu':>7s} {'jit s':>6s} {'host s':>6s}")
     print(header)
     print("-" * len(header))
     for r in rows:
         t = r["seconds"]
         time_text = f"{t * 1e3:8.1f} ms" if t >= 1e-3 else f"{t * 1e6:8.0f} us"
-        print(f"{r['case']:14s} {r['layout']:22s} {r['P']:5d} {r['S']:6d} {r['io']:>6s} {r['hidden']:5.1f} "
+        print(f"{r['case']:15s} {r['layout']:19s} {r['P']:5d} {r['S']:6d} {r['io']:>6s} {r['hidden']:5.1f} "
               f"{r['conns']:6.1f} {time_text:>11s} {r['gflops']:8.2f} {100 * r['ceiling']:7.2f}% "
-              f"{r['compile_s']:6.2f} {r['host_s']:6.3f}")
+              f"{100 * r['cpu_ceiling']:6.2f}% {r['compile_s']:6.2f} {r['host_s']:6.3f}")
 
 
 def main(argv=None):
@@ -246,11 +262,12 @@ def main(argv=None):
     repeats = 2 if args.quick else args.repeats
 
     ceilings = matmul_ceiling((1024, 2048), repeats=3 if args.quick else 7)
-    ceiling = max(ceilings.values())
+    ceiling = tuple(max(c[i] for c in ceilings.values()) for i in (0, 1))
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} CPUs; "
           f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}")
     print("matmul ceiling (jit(a @ b), float32): "
-          + ", ".join(f"{n}^2 {g:.1f} GFLOP/s" for n, g in ceilings.items()) + f"; using {ceiling:.1f}")
+          + ", ".join(f"{n}^2 {w:.1f} GFLOP/s ({c:.1f} per CPU-s)" for n, (w, c) in ceilings.items())
+          + f"; using {ceiling[0]:.1f} GFLOP/s and {ceiling[1]:.1f} GFLOP per CPU-s")
 
     rows = []
     regression = dict(n_in=21, n_out=9)
@@ -263,11 +280,12 @@ def main(argv=None):
     for size in (150, 1000):
         for name, hidden in (("xor min", (0, 0)), ("xor 1-5", (1, 5))):
             pop = grown_population(rng, size, 2, 1, hidden)
-            rows += run_case(name, pop, (4,), 4, repeats * 20, args.chunk, ceiling, rng)
+            rows += run_case(name, pop, (4,), 4, repeats * 20, args.chunk, ceiling, rng, vmapped_forward=True)
     print_table(rows)
     load_after = os.getloadavg()
-    print(f"load average after: {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} "
-          "(the machine is shared: compare rows of one run, as ratios)")
+    print(f"load average after: {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} (the machine is "
+          "shared: compare rows of one run, as ratios).\nceiling = useful GFLOP/s / matmul GFLOP/s (wall "
+          "clock); cpu = the same per CPU second of this process")
 
 
 if __name__ == "__main__":
