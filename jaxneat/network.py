@@ -538,7 +538,7 @@ def _population_dense(nets: Networks) -> _Dense:
         return jnp.where(conn >= 0, w, 0.0)
 
     p = nets.packed
-    lv = Levels(*(_unpack(a, n_level if i < 2 else n_conns) for i, a in enumerate(p.levels)))
+    lv = Levels(*(_unpack(a, size) for a, size in zip(p.levels, (n_level, n_level) + (n_conns,) * 4)))
     w_in = _input_weights(nets, response, bias)
     rows = w_in.reshape(P * K, -1)
     source_z_row = _unpack(p.source_z_row, n_sources)
@@ -574,26 +574,24 @@ def _input_terms(nets: Networks, dense: _Dense, x_t):
 def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
     """Outputs (P, O, S) of every genome for one chunk of samples (see ``_input_terms``)."""
     P, O = nets.size, nets.num_outputs
-    n_sources, n_level, _, n_final = nets.list_sizes
+    n_sources, n_level, _, _ = nets.list_sizes
     out, z_source, z_level = _input_terms(nets, dense, x_t)
     S = out.shape[1]
-    if n_final:
-        pool = jnp.concatenate([_activate(z_source, dense.source_act, nets.activations),
-                                jnp.zeros((nets.levels * n_level + 1, S), out.dtype)])
+    pool = jnp.concatenate([_activate(z_source, dense.source_act, nets.activations),
+                            jnp.zeros((nets.levels * n_level + 1, S), out.dtype)])
 
-        def level(pool, per_level):
-            start, z, act, src, tgt, w = per_level
-            pre = z + jax.ops.segment_sum(w[:, None] * pool[src], tgt, num_segments=n_level,
-                                          indices_are_sorted=True)
-            # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
-            block = jax.lax.optimization_barrier(_activate(pre, act, nets.activations))
-            return jax.lax.dynamic_update_slice(pool, block, (start, 0)), None
+    def level(pool, per_level):
+        start, z, act, src, tgt, w = per_level
+        pre = z + jax.ops.segment_sum(w[:, None] * pool[src], tgt, num_segments=n_level, indices_are_sorted=True)
+        # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
+        block = jax.lax.optimization_barrier(_activate(pre, act, nets.activations))
+        return jax.lax.dynamic_update_slice(pool, block, (start, 0)), None
 
-        lv = dense.levels
-        starts = n_sources + n_level * jnp.arange(nets.levels)
-        pool, _ = jax.lax.scan(level, pool, (starts, z_level, lv.act, lv.src, lv.tgt, lv.w))
-        out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
-                                        num_segments=P * O, indices_are_sorted=True)
+    lv = dense.levels
+    starts = n_sources + n_level * jnp.arange(nets.levels)
+    pool, _ = jax.lax.scan(level, pool, (starts, z_level, lv.act, lv.src, lv.tgt, lv.w))
+    out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
+                                    num_segments=P * O, indices_are_sorted=True)
     return _activate(out, dense.out_act, nets.activations).reshape(P, O, S)
 
 
