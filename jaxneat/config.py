@@ -2,8 +2,10 @@
 
 Option names follow neat-python where the meaning is the same (``pop_size``, ``conn_add_prob``,
 ``weight_mutate_rate``, ``compatibility_threshold``, ...). Per-gene rates mean what they mean in neat-python:
-for every gene, with probability ``*_mutate_rate`` the value is perturbed by a Gaussian of standard deviation
-``*_mutate_power``, otherwise with probability ``*_replace_rate`` it is replaced by a fresh initial value.
+for every gene, with probability ``*_mutate_rate`` the value is perturbed by ``*_mutate_power`` times a
+standard Gaussian (``*_mutate_type = "gaussian"``, neat-python) or by a uniform draw from
+[-power, power] (``"uniform"``, the paper's "uniformly perturbed"), otherwise with probability
+``*_replace_rate`` it is replaced by a fresh initial value.
 The NEAT paper's per-genome weight-mutation probability (80 %) is ``weight_mutate_genome_prob``.
 
 The ``paper`` preset holds the settings of Stanley & Miikkulainen (2002), "Evolving Neural Networks through
@@ -48,6 +50,7 @@ class NEATConfig:
     bias_min_value: float = -30.0
     bias_max_value: float = 30.0
     bias_mutate_power: float = 0.0
+    bias_mutate_type: str = "gaussian"
     bias_mutate_rate: float = 0.0
     bias_replace_rate: float = 0.0
 
@@ -58,6 +61,7 @@ class NEATConfig:
     response_min_value: float = -30.0
     response_max_value: float = 30.0
     response_mutate_power: float = 0.0
+    response_mutate_type: str = "gaussian"
     response_mutate_rate: float = 0.0
     response_replace_rate: float = 0.0
 
@@ -69,6 +73,7 @@ class NEATConfig:
     weight_min_value: float = -30.0
     weight_max_value: float = 30.0
     weight_mutate_power: float = 0.5
+    weight_mutate_type: str = "gaussian"  # perturbation: "gaussian" N(0, power) or "uniform" U(-power, power)
     weight_mutate_genome_prob: float = 1.0  # probability that an offspring's weights are mutated at all
     weight_mutate_rate: float = 0.8
     weight_replace_rate: float = 0.1
@@ -174,6 +179,9 @@ _CHOICES = {
     "bias_init_type": ("gaussian", "uniform"),
     "response_init_type": ("gaussian", "uniform"),
     "weight_init_type": ("gaussian", "uniform"),
+    "bias_mutate_type": ("gaussian", "uniform"),
+    "response_mutate_type": ("gaussian", "uniform"),
+    "weight_mutate_type": ("gaussian", "uniform"),
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
 }

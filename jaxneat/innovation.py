@@ -16,6 +16,18 @@ import dataclasses
 import numpy as np
 
 
+def unique(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted unique values and, for every value, the index of its unique value (a lean ``np.unique``)."""
+    values = np.asarray(values).reshape(-1)
+    order = np.argsort(values, kind="stable")
+    ordered = values[order]
+    first = np.ones(ordered.size, bool)
+    first[1:] = ordered[1:] != ordered[:-1]
+    inverse = np.empty(values.size, np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return ordered[first], inverse
+
+
 def pair_keys(conn_in: np.ndarray, conn_out: np.ndarray) -> np.ndarray:
     return (np.asarray(conn_in, np.int64) << 32) | np.asarray(conn_out, np.int64)
 
@@ -47,7 +59,7 @@ class InnovationRecord:
         """
         keys = pair_keys(conn_in, conn_out)
         found, innovations = _lookup(self.pair_keys, self.pair_innovations, keys)
-        new_keys, inverse = np.unique(keys[~found], return_inverse=True)
+        new_keys, inverse = unique(keys[~found])
         new_innovations = (self.next_innovation + np.arange(new_keys.size)).astype(np.int32)
         innovations[~found] = new_innovations[inverse]
         record = self._insert("pair_keys", "pair_innovations", new_keys, new_innovations,
@@ -58,7 +70,7 @@ class InnovationRecord:
         """Node id created by splitting each connection (given by innovation) and the updated record."""
         split_innovations = np.asarray(split_innovations, np.int32)
         found, nodes = _lookup(self.split_innovations, self.split_nodes, split_innovations)
-        new_keys, inverse = np.unique(split_innovations[~found], return_inverse=True)
+        new_keys, inverse = unique(split_innovations[~found])
         new_nodes = (self.next_node_id + np.arange(new_keys.size)).astype(np.int32)
         nodes[~found] = new_nodes[inverse]
         record = self._insert("split_innovations", "split_nodes", new_keys, new_nodes,

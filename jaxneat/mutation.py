@@ -1,7 +1,7 @@
 """NEAT mutations as masked array operations over a whole population (Stanley & Miikkulainen 2002, 3.1).
 
-- Weights, biases, responses: per gene, perturbed by a Gaussian or replaced by a fresh initial value
-  (neat-python's semantics; the paper's "80 % of genomes" is ``weight_mutate_genome_prob``).
+- Weights, biases, responses: per gene, perturbed (Gaussian or uniform step) or replaced by a fresh initial
+  value (neat-python's semantics; the paper's "80 % of genomes" is ``weight_mutate_genome_prob``).
 - Activation and enabled-flag mutation, per gene.
 - Add node: an enabled connection a -> b is split; it is disabled and a -> new (weight 1) and new -> b (the
   old weight) are added.
@@ -20,7 +20,7 @@ from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
 from jaxneat.genome import CONN_FIELDS, NODE_FIELDS, NODE_HIDDEN, NODE_OUTPUT, Population, next_pow2
 from jaxneat.graph import adjacency, lookup, node_slots, reachability, row_keys
-from jaxneat.innovation import InnovationRecord
+from jaxneat.innovation import InnovationRecord, unique
 
 
 def sample_initial(config: NEATConfig, gene: str, rng: np.random.Generator, size) -> np.ndarray:
@@ -47,7 +47,11 @@ def mutate_values(values: np.ndarray, mask: np.ndarray, config: NEATConfig, gene
     replaced = index[(u >= rate) & (u < rate + replace)]
     power = getattr(config, f"{gene}_mutate_power")
     lo, hi = getattr(config, f"{gene}_min_value"), getattr(config, f"{gene}_max_value")
-    flat[perturbed] = np.clip(flat[perturbed] + power * rng.standard_normal(perturbed.size), lo, hi)
+    if getattr(config, f"{gene}_mutate_type") == "gaussian":
+        step = power * rng.standard_normal(perturbed.size)
+    else:
+        step = rng.uniform(-power, power, perturbed.size)
+    flat[perturbed] = np.clip(flat[perturbed] + step, lo, hi)
     flat[replaced] = sample_initial(config, gene, rng, replaced.size)
 
 
@@ -152,7 +156,7 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
     held = held[:, 0]
     if held.any():
         # Re-splitting a re-enabled connection: the genome already holds that split's node.
-        again, inverse = np.unique(split[held], return_inverse=True)
+        again, inverse = unique(split[held])
         fresh, record = record.fresh_node_ids(again.size)
         new_node[held] = fresh[inverse]
     innovations, record = record.connections(np.stack([a, new_node], 1), np.stack([new_node, b], 1))

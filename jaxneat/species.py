@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxneat.config import NEATConfig
 from jaxneat.genome import Population
+from jaxneat.innovation import unique
 
 
 class _Reference:
@@ -29,7 +30,7 @@ class _Reference:
 
     def __init__(self, ref: Population, rows=None):
         innovation, valid, weight = _genes(ref, rows)
-        self.innovations = np.unique(innovation[valid])
+        self.innovations = unique(innovation[valid])[0]
         self.count = valid.sum(axis=1)
         k, width = valid.shape[0], self.innovations.size
         r, slot = np.nonzero(valid)
@@ -58,10 +59,18 @@ class _Reference:
         onehot[rows, column[rows, slots]] = True
         matching = _common_bits(_bitsets(onehot), self.bits)
         count = valid.sum(axis=1)
-        last = np.where(count > 0, innovation[np.arange(n_genomes), np.maximum(count - 1, 0)], -1)
-        # Genes of the genome beyond a reference's last innovation are excess (and vice versa). Rank every
-        # gene among the references' sorted last innovations and count per genome and rank.
-        k = self.last.size
+        unmatched = count[:, None] + self.count[None, :] - 2 * matching  # E + D
+        c1, c2 = config.compatibility_excess_coefficient, config.compatibility_disjoint_coefficient
+        part = c2 * unmatched
+        if c1 != c2:  # c1 E + c2 D = c2 (E + D) + (c1 - c2) E
+            part = part + (c1 - c2) * self.excess(innovation, valid, count)
+        larger = np.maximum(count[:, None], self.count[None, :])
+        return part / np.where(larger < config.compatibility_normalize_min_genes, 1, np.maximum(larger, 1)), matching
+
+    def excess(self, innovation, valid, count):
+        """(R, k) excess genes: a genome's genes beyond a reference's last innovation, and vice versa."""
+        n_genomes, k = valid.shape[0], self.last.size
+        # Rank every gene among the references' sorted last innovations and count per genome and rank.
         order = np.argsort(self.last, kind="stable")
         rank = np.searchsorted(self.last[order], innovation, side="left")  # references with last < gene
         rank = np.where(valid, rank, k + 1)
@@ -70,15 +79,10 @@ class _Reference:
         beyond = np.cumsum(histogram[:, k::-1], axis=1)[:, ::-1]  # beyond[:, j]: valid genes of rank >= j
         excess = np.empty((n_genomes, k), np.int64)
         excess[:, order] = beyond[:, 1:k + 1]
+        last = np.where(count > 0, innovation[np.arange(n_genomes), np.maximum(count - 1, 0)], -1)
         column_of_last = np.searchsorted(self.innovations, last, side="right") - 1
         ref_up_to_last = np.where(column_of_last[:, None] >= 0, self.cumulative[:, column_of_last.clip(0)].T, 0)
-        excess = excess + (self.count[None, :] - ref_up_to_last)
-        disjoint = count[:, None] + self.count[None, :] - 2 * matching - excess
-        genes = np.maximum(count[:, None], self.count[None, :]).astype(np.float64)
-        genes = np.where(genes < config.compatibility_normalize_min_genes, 1.0, np.maximum(genes, 1.0))
-        distance = (config.compatibility_excess_coefficient * excess
-                    + config.compatibility_disjoint_coefficient * disjoint) / genes
-        return distance, matching
+        return excess + (self.count[None, :] - ref_up_to_last)
 
     def mean_weight_difference(self, weight, column, known, genome, ref, matching):
         """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
@@ -106,12 +110,11 @@ def _bitsets(mask: np.ndarray) -> np.ndarray:
 
 
 def _common_bits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(R, k) number of common set bits of every row pair, in row chunks to bound the temporary."""
-    out = np.empty((a.shape[0], b.shape[0]), np.int64)
-    step = max(1, (1 << 21) // max(1, b.shape[0] * b.shape[1]))
-    for start in range(0, a.shape[0], step):
-        out[start:start + step] = np.bitwise_count(a[start:start + step, None, :] & b[None]).sum(axis=-1)
-    return out
+    """(R, k) number of common set bits of every row pair (a word at a time: no reduction over a tiny axis)."""
+    out = np.zeros((a.shape[0], b.shape[0]), np.uint16)
+    for word in range(a.shape[1]):
+        out += np.bitwise_count(a[:, word, None] & b[None, :, word])
+    return out.astype(np.int64)
 
 
 def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:

@@ -1,0 +1,233 @@
+"""The NEAT loop: determinism, bit-exact checkpoint resume, bad input, the run API, one compilation per shape
+bucket, batched runs, and XOR solved for fixed seeds."""
+
+import dataclasses
+import io
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxneat import (
+    NEAT, CompleteExtinctionError, NEATConfig, StdOutReporter, compile_networks, concatenate, forward_population,
+    load_checkpoint, replace_parameters, save_checkpoint, validate,
+)
+
+XOR_X = jnp.array([[0, 0], [0, 1], [1, 0], [1, 1]], jnp.float32)
+XOR_Y = np.array([0, 1, 1, 0], np.float32)
+
+
+@jax.jit
+def xor_outputs(nets):
+    return forward_population(nets, XOR_X)[..., 0]
+
+
+def paper_fitness(nets):
+    """The NEAT paper's XOR fitness (4 - sum |output - target|)^2."""
+    out = np.asarray(xor_outputs(nets), np.float64)
+    return (4 - np.abs(out - XOR_Y).sum(axis=1)) ** 2
+
+
+def host_fitness(state):
+    """A deterministic fitness of the genomes themselves (fast, no device): rewards structure and weights."""
+    pop = state.population
+    return 1 + np.cos(np.where(pop.conn_valid, pop.conn_weight, 0).sum(axis=1)) + 0.3 * pop.hidden_count()
+
+
+def config(**overrides):
+    """Small populations with frequent structural mutations, for the host-only tests."""
+    return NEATConfig.preset("paper", num_inputs=2, num_outputs=1,
+                             **{"pop_size": 60, "node_add_prob": 0.2, "conn_add_prob": 0.3, **overrides})
+
+
+# Every test that evaluates networks uses the paper preset's population of 150, so they share compiled shapes.
+PAPER = NEATConfig.preset("paper", num_inputs=2, num_outputs=1)
+
+
+def evolve(neat, state, generations):
+    for _ in range(generations):
+        state, _ = neat.tell(state, host_fitness(state))
+    return state
+
+
+def without_timings(history):
+    return [{k: v for k, v in info.items() if not k.endswith("_seconds")} for info in history]
+
+
+def assert_same_state(a, b):
+    for x, y in zip(a.population.arrays().values(), b.population.arrays().values()):
+        assert x.dtype == y.dtype and np.array_equal(x, y)
+    for x, y in zip(a.species.representatives.arrays().values(), b.species.representatives.arrays().values()):
+        assert np.array_equal(x, y)
+    assert np.array_equal(a.member_species, b.member_species)
+    for name in ("ids", "created", "last_improved", "best_fitness"):
+        assert np.array_equal(getattr(a.species, name), getattr(b.species, name))
+    assert a.species.next_id == b.species.next_id and a.innovation == b.innovation
+    assert a.rng_state == b.rng_state and a.generation == b.generation
+    assert a.compatibility_threshold == b.compatibility_threshold and a.best_genome == b.best_genome
+    assert without_timings(a.history) == without_timings(b.history)
+
+
+def test_same_seed_same_run_and_other_seed_differs():
+    neat = NEAT(config())
+    a, b = evolve(neat, neat.init(5), 10), evolve(neat, neat.init(5), 10)
+    assert_same_state(a, b)
+    validate(a.population)
+    c = evolve(neat, neat.init(6), 10)
+    assert not np.array_equal(a.population.conn_weight, c.population.conn_weight)
+
+
+def test_tell_does_not_modify_its_input_state():
+    neat = NEAT(config())
+    state = evolve(neat, neat.init(1), 3)
+    copy = dataclasses.replace(state, population=state.population.copy())
+    fitness = host_fitness(state)
+    first, _ = neat.tell(state, fitness)
+    assert_same_state(state, copy)
+    second, _ = neat.tell(state, fitness)
+    assert_same_state(first, second)
+
+
+def test_checkpoint_resume_is_bit_exact(tmp_path):
+    neat = NEAT(config(target_num_species=4))
+    straight = evolve(neat, neat.init(2), 12)
+    half = evolve(neat, neat.init(2), 6)
+    path = tmp_path / "run.npz"
+    save_checkpoint(path, half)
+    assert [p.name for p in tmp_path.iterdir()] == ["run.npz"]  # atomic write: no temporary file left
+    with np.load(path, allow_pickle=False) as data:  # no object arrays anywhere
+        assert all(data[name].dtype != object for name in data.files)
+    loaded = load_checkpoint(path)
+    assert_same_state(loaded, half)
+    assert loaded.config == neat.config
+    assert_same_state(evolve(neat, loaded, 6), straight)
+
+
+def test_fitness_of_wrong_shape_or_dtype_is_an_error():
+    neat = NEAT(config())
+    state = neat.init(0)
+    with pytest.raises(ValueError, match="fitness: expected shape \\(60,\\)"):
+        neat.tell(state, np.zeros(59))
+    with pytest.raises(ValueError, match="fitness: expected shape"):
+        neat.tell(state, np.zeros((60, 1)))
+    for bad in (np.zeros(60, bool), np.zeros(60, complex), np.array(["1"] * 60), np.array([None] * 60)):
+        with pytest.raises(TypeError, match="fitness: expected a real-valued"):
+            neat.tell(state, bad)
+    neat.tell(state, np.arange(60))  # integers are fine
+    other = NEAT(config(pop_size=61))
+    with pytest.raises(ValueError, match="state: this state was created with a different config"):
+        other.tell(state, np.zeros(60))
+
+
+def test_non_finite_fitness_counts_as_worst_and_is_reported():
+    neat = NEAT(config())
+    state = neat.init(0)
+    fitness = np.linspace(0, 1, 60)
+    fitness[[59, 3]] = [np.nan, np.inf]
+    nxt, info = neat.tell(state, fitness)
+    assert info["nonfinite_fitness"] == 2
+    assert info["best_fitness"] == fitness[58] and nxt.best_genome.fitness == fitness[58]
+    assert nxt.best_genome == state.population.genome(58, fitness=fitness[58])
+    stream = io.StringIO()
+    StdOutReporter(stream=stream).generation(neat, nxt, info)
+    assert "2 non-finite fitness treated as worst" in stream.getvalue()
+
+
+def test_complete_extinction_raises_or_resets():
+    flat = np.ones(60)
+    neat = NEAT(config(species_elitism=0, max_stagnation=1))
+    state = neat.init(0)
+    with pytest.raises(CompleteExtinctionError, match="every species stagnated"):
+        for _ in range(10):  # new species appear for a while; with a flat fitness all of them stagnate
+            state, _ = neat.tell(state, flat)
+    neat = NEAT(config(species_elitism=0, max_stagnation=1, reset_on_extinction=True))
+    state, info = neat.init(0), {"extinctions": 0}
+    for _ in range(10):
+        state, info = neat.tell(state, flat)
+        if info["extinctions"]:
+            break
+    assert info["extinctions"] == 1 and state.population.hidden_count().max() == 0
+    validate(state.population)
+
+
+def test_replace_parameters_changes_only_chosen_genomes():
+    neat = NEAT(config())
+    state = evolve(neat, neat.init(0), 4)
+    pop = state.population
+    weights = np.full((2, pop.conn_capacity), 0.5, np.float32)
+    new = replace_parameters(state, [1, 3], conn_weight=weights)
+    assert np.array_equal(new.population.conn_weight[[1, 3]], np.where(pop.conn_valid[[1, 3]], 0.5, 0))
+    untouched = np.setdiff1d(np.arange(pop.size), [1, 3])
+    assert np.array_equal(new.population.conn_weight[untouched], pop.conn_weight[untouched])
+    assert not np.array_equal(state.population.conn_weight[1], new.population.conn_weight[1])  # input kept
+    validate(new.population)
+    with pytest.raises(ValueError, match="conn_weight: expected shape"):
+        replace_parameters(state, [1], conn_weight=weights)
+    with pytest.raises(ValueError, match="node_bias: non-finite"):
+        replace_parameters(state, [0], node_bias=np.full((1, pop.node_capacity), np.nan))
+
+
+def test_run_api_reporter_and_threshold(capsys):
+    neat = NEAT(PAPER)
+    result = neat.run(paper_fitness, 3, seed=1)
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split("|")[0].strip() for line in lines[:3]] == ["gen    0", "gen    1", "gen    2"]
+    assert "eval" in lines[0] and "repro" in lines[0] and lines[3].startswith("best genome:")
+    assert len(result.history) == 3 and result.state.generation == 3 and not result.solved
+    assert result.best.fitness == max(info["best_fitness"] for info in result.history)
+    assert all(info["eval_seconds"] > 0 for info in result.history)
+    quiet = neat.run(paper_fitness, 3, fitness_threshold=0.0, reporters=[], seed=1)
+    assert capsys.readouterr().out == "" and quiet.solved and len(quiet.history) == 1
+    with pytest.raises(ValueError, match="best: no generation"):
+        neat.best(neat.init(0))
+
+
+def test_evaluator_compiles_once_per_shape_bucket_across_generations_and_seeds():
+    traces = []
+    listener = lambda name, *args, **kwargs: traces.append(name) if name.endswith("jaxpr_trace_duration") else None
+    # A jitted function of its own, so shapes compiled by other tests do not count as seen here.
+    evaluate = jax.jit(lambda nets: jnp.sum(forward_population(nets, XOR_X), axis=(1, 2)))
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        neat = NEAT(PAPER.replace(node_add_prob=0.1, conn_add_prob=0.2))
+        seen, compiling_generations = set(), 0
+        for seed in (0, 1):
+            state, nets = neat.init(seed), None
+            for _ in range(10):
+                nets = neat.networks(state, grow_from=nets)
+                leaves, tree = jax.tree_util.tree_flatten(nets)
+                signature = (tree, tuple((leaf.shape, leaf.dtype) for leaf in leaves))
+                before = len(traces)
+                fitness = np.asarray(evaluate(nets))
+                traced = len(traces) > before
+                assert traced == (signature not in seen)  # compiles exactly when the shapes are new
+                compiling_generations += traced
+                seen.add(signature)
+                state, _ = neat.tell(state, fitness - fitness.min())
+        assert compiling_generations == len(seen) < 20
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
+def test_batched_runs_match_runs_alone():
+    """Two runs evaluated in one call (padded to common capacities) get exactly their own fitness."""
+    neat = NEAT(config(pop_size=75))
+    states = [evolve(neat, neat.init(0), 6), evolve(neat, neat.init(1), 9)]
+    alone = [paper_fitness(compile_networks(s.population)) for s in states]
+    together = paper_fitness(compile_networks(concatenate([s.population for s in states])))
+    assert np.array_equal(np.concatenate(alone), together)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_xor_solved_within_a_small_budget(seed):
+    """Paper preset, paper criterion: every output on the right side of 0.5."""
+    neat = NEAT(PAPER)
+    state, nets = neat.init(seed), None
+    for generation in range(150):
+        nets = neat.networks(state, grow_from=nets)
+        out = np.asarray(xor_outputs(nets))
+        if np.any(np.all((out > 0.5) == (XOR_Y > 0.5), axis=1)):
+            return
+        state, _ = neat.tell(state, (4 - np.abs(out - XOR_Y).sum(axis=1)) ** 2)
+    pytest.fail(f"seed {seed}: XOR not solved in 150 generations")
