@@ -4,7 +4,8 @@ Paths are straight lines between attachment points fixed in body frames (`ArmPar
 `insertion_points_m`): forward kinematics, then a norm. Moment arms come from the same geometry in closed
 form: rotating joint j moves every point distal to it by z x (point - joint_j), so
 
-    dl_i/dtheta_j = [j moves the insertion only] cross(p_ins - p_j, u_i) - [j moves the origin only] cross(p_orig - p_j, u_i)
+    dl_i/dtheta_j = [j moves the insertion only] cross(p_ins - p_j, u_i)
+                  - [j moves the origin only] cross(p_orig - p_j, u_i)
 
 with u_i the unit vector from origin to insertion; r = -dl/dtheta (m), positive for flexors.
 
@@ -208,7 +209,8 @@ def muscle_forces(p, state):
 
 
 def with_operating_point(p, reference_fiber_length):
-    """`p` with tendon offsets that put every fibre at `reference_fiber_length` * l_opt at the reference posture."""
+    """`p` with the tendon offsets that put every fibre at `reference_fiber_length` * l_opt at the reference
+    posture (only the offsets change; `default_params` also rescales F_max)."""
     reference_lengths = muscle_lengths(p, p.reference_posture_rad)
     slack = reference_lengths - reference_fiber_length * p.optimal_fiber_length_m
     return dataclasses.replace(p, tendon_slack_length_m=slack)

@@ -14,11 +14,14 @@ order used everywhere: 1 shoulder flexor, 2 shoulder extensor, 3 elbow flexor, 4
 
 Operating point (why the tendon offsets are what they are): with a rigid tendon the fibre length is
 l_M = l_MT(theta) - l_TS. At l_M = l_opt at the reference posture (the specification's first choice) the
-moment arms that grow as a muscle shortens make co-contraction statically unstable: a positive eigenvalue of
-the linearised dynamics. `default_params` instead puts every fibre at `reference_fiber_length` = 0.9 l_opt
-at the reference posture, on the ascending limb of the force-length curve, where a stretched fibre pulls
-harder; that intrinsic stiffness outweighs the geometric softening everywhere in the range of motion.
-The measured eigenvalues are in the README (jaxarm section) and checked by tests/test_arm_dynamics.py.
+moment arms that grow as a muscle shortens make co-contraction statically unstable (positive eigenvalues of
+the linearised dynamics) and uniformly co-contracted muscles drive the arm onto its joint stops.
+`default_params` instead puts every fibre at `reference_fiber_length` = 0.9 l_opt at the reference posture,
+on the ascending limb of the force-length curve, where a shortening fibre weakens; then uniform
+co-contraction (a = 0.1-0.3) brings the arm from anywhere in the workspace to one interior rest posture
+whose linearised dynamics are stable. F_max is divided by f_L(0.9) so that the isometric strength at the
+reference posture keeps its targets. Measured eigenvalues and limits of this choice: README (jaxarm
+section); tests/test_arm_dynamics.py checks it.
 """
 
 import dataclasses
@@ -115,7 +118,8 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     if not 0.3 <= reference_fiber_length <= 1.6:
-        raise ValueError(f"reference_fiber_length must be in [0.3, 1.6] (l_opt units), got {reference_fiber_length}")
+        raise ValueError(
+            f"reference_fiber_length must be in [0.3, 1.6] (l_opt units), got {reference_fiber_length}")
 
     L1, L2, L3 = 0.31, 0.27, 0.15  # m, Tahara via Stanev
     # Attachment distances of arm_model.md §2/§4 (gamma_i proximal, s_i distal, omega_i1/i2 bi-articular), m.

@@ -156,7 +156,8 @@ def test_free_undamped_arm_conserves_kinetic_energy(p64):
 
 
 def test_joint_torques_are_muscle_torques_plus_damping_and_stops(p64):
-    theta, omega = jnp.radians(jnp.array([5.0, 155.0, 60.0])), jnp.array([1.0, -2.0, 0.5])  # two joints past a stop
+    # shoulder 5 deg below its lower stop, elbow 5 deg above its upper stop
+    theta, omega = jnp.radians(jnp.array([5.0, 155.0, 60.0])), jnp.array([1.0, -2.0, 0.5])
     state = ja.ArmState(theta, omega, jnp.linspace(0.0, 1.0, 9))
     muscle = ja.moment_arms(p64, theta).T @ ja.muscle_forces(p64, state)
     other = ja.joint_damping_and_limit_torques(p64, theta, omega)
@@ -465,7 +466,8 @@ def test_outputs_keep_the_params_dtype_even_with_x64_enabled():
     outputs = [ja.joint_positions(p32, state.theta), ja.endpoint_jacobian(p32, state.theta),
                ja.moment_arms(p32, state.theta), *ja.fiber_state(p32, state.theta, state.omega),
                ja.muscle_forces(p32, state), ja.passive_muscle_force(p32, state.theta),
-               ja.joint_torques(p32, state), ja.mass_matrix(p32, state.theta), ja.coriolis(p32, state.theta, state.omega),
+               ja.joint_torques(p32, state), ja.mass_matrix(p32, state.theta),
+               ja.coriolis(p32, state.theta, state.omega),
                ja.activation_rate(p32, state.activation, jnp.ones(9)), *rollout(p32, state, jnp.ones((20, 9)))]
     assert {str(x.dtype) for x in outputs} == {"float32"}
 
