@@ -17,7 +17,11 @@ Input blocks (name: size, physical unit -> network unit):
   must shorten. Computed from theta and dtheta, so datasets need not store it.
 - target_rel: 2, m -> "linear": rel / target_scale_m; "saturating": rel / max(|rel|, target_scale_m), i.e.
   linear within target_scale_m of the hand and a unit direction beyond, which matches the damped
-  least-squares step: proportional near the target, saturated at max_step_rad far from it.
+  least-squares step: proportional near the target, saturated at max_step_rad far from it. The
+  Position-Angle features can give it in several frames (`target_frames`): "base" (the paper's (x, y)
+  relative to the endpoint, in the shoulder frame), "upper_arm", "forearm", "hand" (the same vector seen
+  from each link, i.e. rotated by minus that link's absolute angle). In the link frames the
+  Jacobian-transpose step is linear: dtheta_j = sum_{k >= j} L_k (rel in frame k)_y.
 
 Outputs: Position-Angle dtheta = max_step_rad * clip(y, -1, 1) (rad; the paper's +-5 deg per step);
 Angle-Activation excitation = clip(excitation_scale * y, 0, 1) per muscle (so y = 1 is the muscle's scale,
@@ -44,6 +48,7 @@ AA_INPUT_BLOCKS = ("theta", "omega", "activation", "previous_excitation", "fiber
                    "dtheta")  # what Angle-Activation datasets store
 DERIVED_BLOCKS = {"fiber_length_change": ("theta", "dtheta")}  # computed by the features from these
 TARGET_TRANSFORMS = ("linear", "saturating")
+TARGET_FRAMES = ("base", "upper_arm", "forearm", "hand")
 
 
 def _floats(values, size, name):
@@ -82,7 +87,8 @@ def _theta_unit(theta, lower, upper):
 
 @dataclasses.dataclass(frozen=True)
 class PositionAngleFeatures:
-    """Scaling of the Position-Angle network: inputs (theta, target_rel) -> 5, outputs dtheta -> 3.
+    """Scaling of the Position-Angle network: inputs (theta, target_rel in each of `target_frames`) ->
+    3 + 2 x frames (5 for the paper's base frame), outputs dtheta -> 3.
 
     Build with `for_arm(p, ...)` (takes the range of motion from the arm). Hashable: it is the static
     config of the network's `Policy`.
@@ -93,8 +99,8 @@ class PositionAngleFeatures:
     max_step_rad: float = math.radians(5.0)
     target_scale_m: float = 0.05
     target_transform: str = "saturating"
+    target_frames: tuple = ("base",)
 
-    num_inputs = 5
     num_outputs = 3
 
     def __post_init__(self):
@@ -102,21 +108,38 @@ class PositionAngleFeatures:
             raise ValueError(f"target_transform must be one of {TARGET_TRANSFORMS}, got {self.target_transform!r}")
         if not self.target_scale_m > 0 or not self.max_step_rad > 0:
             raise ValueError("target_scale_m and max_step_rad must be > 0")
+        bad = [f for f in self.target_frames if f not in TARGET_FRAMES]
+        if bad or not self.target_frames or len(set(self.target_frames)) != len(self.target_frames):
+            raise ValueError(f"target_frames must be distinct names from {TARGET_FRAMES}, got {self.target_frames}")
+
+    @property
+    def num_inputs(self):
+        return 3 + 2 * len(self.target_frames)
 
     @classmethod
-    def for_arm(cls, p, max_step_deg=5.0, target_scale_m=0.05, target_transform="saturating"):
+    def for_arm(cls, p, max_step_deg=5.0, target_scale_m=0.05, target_transform="saturating",
+                target_frames=("base",)):
         return cls(_floats(p.joint_lower_rad, 3, "theta_lower_rad"), _floats(p.joint_upper_rad, 3, "theta_upper_rad"),
-                   math.radians(max_step_deg), float(target_scale_m), target_transform)
+                   math.radians(max_step_deg), float(target_scale_m), target_transform, tuple(target_frames))
 
     def encode_arrays(self, theta, target_rel):
-        """Network inputs (..., 5) from theta (..., 3) rad and target_rel (..., 2) m."""
+        """Network inputs (..., num_inputs) from theta (..., 3) rad and target_rel (..., 2) m."""
         rel = jnp.asarray(target_rel, jnp.float32)
+        theta = jnp.asarray(theta, jnp.float32)
         if self.target_transform == "linear":
             rel = rel / self.target_scale_m
         else:
             rel = rel / jnp.maximum(jnp.linalg.norm(rel, axis=-1, keepdims=True), self.target_scale_m)
-        theta = _theta_unit(jnp.asarray(theta, jnp.float32), self.theta_lower_rad, self.theta_upper_rad)
-        return jnp.concatenate([theta, rel], axis=-1)
+        link_angles = jnp.cumsum(theta, axis=-1)
+        parts = [_theta_unit(theta, self.theta_lower_rad, self.theta_upper_rad)]
+        for frame in self.target_frames:
+            if frame == "base":
+                parts.append(rel)
+                continue
+            angle = link_angles[..., TARGET_FRAMES.index(frame) - 1]
+            cos, sin = jnp.cos(angle), jnp.sin(angle)
+            parts.append(jnp.stack([cos * rel[..., 0] + sin * rel[..., 1], cos * rel[..., 1] - sin * rel[..., 0]], -1))
+        return jnp.concatenate(parts, axis=-1)
 
     def encode(self, obs, p=None):
         return self.encode_arrays(obs.theta, obs.target_rel)
@@ -126,7 +149,7 @@ class PositionAngleFeatures:
         return self.max_step_rad * jnp.clip(y, -1.0, 1.0)
 
     def training_arrays(self, dataset, p=None):
-        """(inputs (S, 5), targets (S, 3)) in network units from a Position-Angle dataset."""
+        """(inputs (S, num_inputs), targets (S, 3)) in network units from a Position-Angle dataset."""
         blocks = dataset_blocks(dataset, ("theta", "target_rel"))
         return (np.asarray(self.encode_arrays(blocks["theta"], blocks["target_rel"])),
                 np.asarray(dataset.targets / self.max_step_rad, np.float32))
@@ -225,6 +248,24 @@ class AngleActivationFeatures:
         values = dataset_blocks(dataset, self.stored_blocks)
         return (np.asarray(self.encode_values(values, p)),
                 np.asarray(dataset.targets / np.asarray(self.excitation_scale, np.float32), np.float32))
+
+
+def inertial_excitation_scale(p, acceleration_rad_s2=20.0):
+    """Per-muscle excitation scale (9,): the activation at which the muscle alone, at the reference posture
+    and at rest, gives the joint it accelerates most an angular acceleration of acceleration_rad_s2
+    (default 20 rad/s^2, about Kp x 5 deg of the reference controller), from its moment arm r_ij, its
+    active force F_max f_L and the joint's inertia M_jj (ignoring the coupling between joints).
+
+    Unlike the paper's calibrated "max" (5 deg in one step from rest, dominated by the activation lag for
+    the light wrist), this puts the excitations a feedback law needs on one scale for all nine muscles."""
+    import jaxarm
+
+    theta = p.reference_posture_rad
+    arms = np.abs(np.asarray(jaxarm.moment_arms(p, theta), np.float64))
+    gain = np.asarray(jaxarm.active_force_gain(p, theta, jnp.zeros(3, p.dtype)), np.float64)
+    inertia = np.diag(np.asarray(jaxarm.mass_matrix(p, theta), np.float64))
+    acceleration_per_activation = (arms * gain[:, None] / inertia[None, :]).max(axis=1)
+    return np.minimum(acceleration_rad_s2 / acceleration_per_activation, 1.0)
 
 
 def fiber_length_change(p, theta, dtheta):

@@ -26,8 +26,31 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import jaxarm
 from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_population
 from jaxneat.network import population_loss
+
+
+def training_reaches(p, n_long=12, n_short=12, seed=999, range_fraction=0.7, short_rotation_deg=8.0):
+    """(start_state with fields (R, ...), targets (R, 2) m) for a closed-loop fitness, R = n_long + n_short.
+
+    Long reaches: from rest at the reference posture to the hands of random postures (uniform in the
+    middle range_fraction of the range of motion). Short reaches: from rest at random postures to the hand
+    of that posture rotated by U(+-short_rotation_deg) per joint (the final approach and hold, where the
+    last millimetres are decided). Seeded; use a seed other than the held-out set's.
+    """
+    k_long, k_start, k_offset = jax.random.split(jax.random.PRNGKey(seed), 3)
+    lower, upper = jaxarm.posture_bounds(p, range_fraction)
+    long_theta = jax.random.uniform(k_long, (n_long, 3), p.dtype, lower, upper)
+    start_theta = jax.random.uniform(k_start, (n_short, 3), p.dtype, lower, upper)
+    offset = jnp.deg2rad(short_rotation_deg) * jax.random.uniform(k_offset, (n_short, 3), p.dtype, -1.0, 1.0)
+    lower_rom, upper_rom = jaxarm.joint_limits(p)
+    short_target = jnp.clip(start_theta + offset, lower_rom, upper_rom)
+    hands = jax.vmap(lambda q: jaxarm.endpoint(p, q))
+    theta = jnp.concatenate([jnp.broadcast_to(p.reference_posture_rad, (n_long, 3)), start_theta])
+    targets = jnp.concatenate([hands(long_theta), hands(short_target)])
+    n = n_long + n_short
+    return jaxarm.ArmState(theta, jnp.zeros((n, 3), p.dtype), jnp.zeros((n, 9), p.dtype)), targets
 
 
 class FitnessResult(NamedTuple):

@@ -86,3 +86,17 @@ def test_closed_loop_fitness_matches_the_loop_and_the_formula():
     np.testing.assert_allclose(fitness, 1 / (1 + last.mean(axis=(0, 2)) / 0.01), rtol=1e-5)
     assert fitness[1] != fitness[2] and fitness[1] != fitness[0]
     assert task.components["held_fraction"].shape == (3,) and task.components["nonfinite"].sum() == 0
+
+
+def test_training_reaches_are_long_and_short_reaches_from_rest():
+    start, targets = tasks.training_reaches(P, n_long=3, n_short=4, seed=7, short_rotation_deg=8.0)
+    assert start.theta.shape == (7, 3) and targets.shape == (7, 2)
+    np.testing.assert_allclose(start.theta[:3], np.tile(P.reference_posture_rad, (3, 1)))
+    np.testing.assert_array_equal(start.omega, 0.0)
+    np.testing.assert_array_equal(start.activation, 0.0)
+    hands = np.stack([np.asarray(jaxarm.endpoint(P, q)) for q in start.theta])
+    distance = np.linalg.norm(np.asarray(targets) - hands, axis=1)
+    # an 8 deg rotation of every joint moves the hand by at most (sum of lever arms) x 8 deg
+    assert np.all(distance[3:] <= np.radians(8.0) * 3 * float(np.sum(np.asarray(P.link_lengths_m))))
+    again = tasks.training_reaches(P, n_long=3, n_short=4, seed=7, short_rotation_deg=8.0)[1]
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(targets))

@@ -1,0 +1,1 @@
+"""Exploratory studies behind the recommended settings of `experiments` (small, runnable scripts)."""
