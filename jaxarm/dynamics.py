@@ -151,8 +151,8 @@ def joint_damping_and_limit_torques(p, theta, omega):
     return jnp.stack(_damping_and_limits(p, _split(theta), _split(omega)))
 
 
-def _muscle_forces_and_torques(p, pose, omega, activation):
-    """Muscle forces (9,) in N and the joint torques they make (3 scalars, N m)."""
+def _muscle_torques(p, pose, omega, activation):
+    """The joint torques the muscles make, 3 scalars in N m."""
     spans = spanned_joints(p)
     paths = muscle_paths(p, pose)
     forces = hill_force(p.max_isometric_force_n, activation, *fibers(p, paths, omega))
@@ -160,11 +160,11 @@ def _muscle_forces_and_torques(p, pose, omega, activation):
     for i, path in enumerate(paths):
         for j in np.flatnonzero(spans[i]):  # tau_j = sum_i r_ij F_i with r = -dl/dtheta
             torques[j] = torques[j] - path.length_gradient[j] * forces[i]
-    return forces, tuple(torques)
+    return tuple(torques)
 
 
 def _joint_torques(p, state):
-    _, muscle = _muscle_forces_and_torques(p, state.theta, state.omega, state.activation)
+    muscle = _muscle_torques(p, state.theta, state.omega, state.activation)
     other = _damping_and_limits(p, state.theta.theta, state.omega)
     return tuple(m + o for m, o in zip(muscle, other))
 
