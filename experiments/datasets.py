@@ -33,6 +33,9 @@ The network scaling is applied later, by `experiments.features`.
   where the final millimetres come from). Inputs: every Angle-Activation block (theta, omega, activation,
   previous_excitation, fiber_length, fiber_velocity, dtheta: 45 columns), so any input design can be
   trained on the same set; outputs the teacher's nine excitations.
+- `closed_loop_reaches`: the start states and targets of the reaches a closed-loop fitness
+  (`experiments.tasks.ClosedLoopTask`) drives the arm through: the working design's Angle-Activation
+  "training set" when it is evolved on closed-loop reaching rather than on labels.
 - `position_activation` (Table I): n_targets targets spread over the reach space; inputs the target (x, y)
   in m; outputs the nine activations that hold the hand there: the static optimisation of the reference
   controller at the posture that reaches the target, at rest (desired torque zero, so the activations
@@ -67,6 +70,7 @@ spread_targets = jax.jit(jaxarm.spread_targets, static_argnums=(1, 2, 3, 4))
 sample_workspace = jax.jit(jaxarm.sample_workspace, static_argnums=(2, 3))
 _control_steps = jax.jit(jax.vmap(jaxarm.control_step, in_axes=(None, 0, 0)))
 _dls_steps = jax.jit(jax.vmap(reference.dls_step, in_axes=(None, 0, 0, None, None)))
+_endpoints = jax.jit(jax.vmap(jaxarm.endpoint, in_axes=(None, 0)))
 _teacher = jax.jit(jax.vmap(reference.classical_activation, in_axes=(None, 0, 0, 0, None, None)),
                    static_argnums=(5,))
 
@@ -406,6 +410,49 @@ def angle_activation_working(p, *, n_random=60_000, n_loop=40_000, loop_steps=60
                   gains={k: float(v) for k, v in gains._asdict().items()}, iterations=int(iterations),
                   seed=int(seed))
     return _make("angle_activation_working", input_blocks, "excitation", blocks, labels, params, p)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Closed-loop reaches (the training "set" of a closed-loop fitness)
+# ---------------------------------------------------------------------------------------------------------
+
+
+def closed_loop_reaches(p, *, n_long=8, n_short=16, range_fraction=0.7, short_rotation_deg=8.0,
+                        short_speed_rad_s=0.5, seed=999) -> Dataset:
+    """Start states and targets of the reaches a closed-loop fitness drives the arm through
+    (`experiments.tasks.ClosedLoopTask.from_dataset`): inputs theta (3) rad and omega (3) rad/s of the start
+    (activation 0), targets the target (x, y) in m; n_long + n_short reaches.
+
+    Long reaches: from rest at the reference posture to the hands of random postures (uniform in the
+    middle range_fraction of the range of motion). Short reaches: from random postures to the hand of that
+    posture rotated by U(+-short_rotation_deg) per joint (the final approach and hold, where the last
+    millimetres are decided), starting with joint velocities U(+-short_speed_rad_s) (0: at rest; > 0 asks
+    the controller to brake, i.e. to be damped). Seeded; the default seed differs from the held-out set's.
+    """
+    _check_positive_int("n_long", n_long, 0)
+    _check_positive_int("n_short", n_short, 0)
+    if n_long + n_short < 1:
+        raise ValueError("n_long + n_short must be >= 1")
+    _check_fraction("range_fraction", range_fraction, open_zero=True)
+    if not short_rotation_deg >= 0 or not short_speed_rad_s >= 0:
+        raise ValueError(f"short_rotation_deg and short_speed_rad_s must be >= 0, got {short_rotation_deg}, "
+                         f"{short_speed_rad_s}")
+    k_long, k_start, k_offset, k_speed = jax.random.split(jax.random.PRNGKey(seed), 4)
+    lower, upper = jaxarm.posture_bounds(p, range_fraction)
+    long_theta = jax.random.uniform(k_long, (n_long, 3), p.dtype, lower, upper)
+    start_theta = jax.random.uniform(k_start, (n_short, 3), p.dtype, lower, upper)
+    offset = math.radians(short_rotation_deg) * jax.random.uniform(k_offset, (n_short, 3), p.dtype, -1.0, 1.0)
+    lower_rom, upper_rom = jaxarm.joint_limits(p)
+    target_theta = jnp.concatenate([long_theta, jnp.clip(start_theta + offset, lower_rom, upper_rom)])
+    targets = _endpoints(p, target_theta)
+    theta = jnp.concatenate([jnp.broadcast_to(p.reference_posture_rad, (n_long, 3)), start_theta])
+    speed = short_speed_rad_s * jax.random.uniform(k_speed, (n_short, 3), p.dtype, -1.0, 1.0)
+    omega = jnp.concatenate([jnp.zeros((n_long, 3), p.dtype), speed])
+    params = dict(n_long=n_long, n_short=n_short, range_fraction=float(range_fraction),
+                  short_rotation_deg=float(short_rotation_deg), short_speed_rad_s=float(short_speed_rad_s),
+                  seed=int(seed))
+    return _make("closed_loop_reaches", ("theta", "omega"), "target", {"theta": theta, "omega": omega}, targets,
+                 params, p)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -31,28 +31,6 @@ from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_p
 from jaxneat.network import population_loss
 
 
-def training_reaches(p, n_long=12, n_short=12, seed=999, range_fraction=0.7, short_rotation_deg=8.0):
-    """(start_state with fields (R, ...), targets (R, 2) m) for a closed-loop fitness, R = n_long + n_short.
-
-    Long reaches: from rest at the reference posture to the hands of random postures (uniform in the
-    middle range_fraction of the range of motion). Short reaches: from rest at random postures to the hand
-    of that posture rotated by U(+-short_rotation_deg) per joint (the final approach and hold, where the
-    last millimetres are decided). Seeded; use a seed other than the held-out set's.
-    """
-    k_long, k_start, k_offset = jax.random.split(jax.random.PRNGKey(seed), 3)
-    lower, upper = jaxarm.posture_bounds(p, range_fraction)
-    long_theta = jax.random.uniform(k_long, (n_long, 3), p.dtype, lower, upper)
-    start_theta = jax.random.uniform(k_start, (n_short, 3), p.dtype, lower, upper)
-    offset = jnp.deg2rad(short_rotation_deg) * jax.random.uniform(k_offset, (n_short, 3), p.dtype, -1.0, 1.0)
-    lower_rom, upper_rom = jaxarm.joint_limits(p)
-    short_target = jnp.clip(start_theta + offset, lower_rom, upper_rom)
-    hands = jax.vmap(lambda q: jaxarm.endpoint(p, q))
-    theta = jnp.concatenate([jnp.broadcast_to(p.reference_posture_rad, (n_long, 3)), start_theta])
-    targets = jnp.concatenate([hands(long_theta), hands(short_target)])
-    n = n_long + n_short
-    return jaxarm.ArmState(theta, jnp.zeros((n, 3), p.dtype), jnp.zeros((n, 9), p.dtype)), targets
-
-
 class FitnessResult(NamedTuple):
     """fitness (P,) float64 in [0, 1]; components: {name: (P,) float64 array}."""
 
@@ -131,6 +109,16 @@ class ClosedLoopTask:
     network's `AngleActivationFeatures`; start_state: an ArmState for all reaches or one per reach;
     targets (R, 2) m; steps, epsilon_m: the MSAP loop; hold_steps, tolerance_m, cap_m: the cost.
     """
+
+    @classmethod
+    def from_dataset(cls, p, position_angle, features, dataset, **kwargs):
+        """The task on the reaches of a `experiments.datasets.closed_loop_reaches` dataset."""
+        if dataset.meta.get("kind") != "closed_loop_reaches":
+            raise ValueError(f"expected a closed_loop_reaches dataset, got {dataset.meta.get('kind')!r}")
+        theta, omega = dataset.inputs[:, :3], dataset.inputs[:, 3:6]
+        start = jaxarm.ArmState(jnp.asarray(theta, p.dtype), jnp.asarray(omega, p.dtype),
+                                jnp.zeros((dataset.size, 9), p.dtype))
+        return cls(p, position_angle, features, start, dataset.targets, **kwargs)
 
     def __init__(self, p, position_angle, features, start_state, targets, steps=30, epsilon_m=DEFAULT_EPSILON_M,
                  hold_steps=10, tolerance_m=0.01, cap_m=0.1):

@@ -131,3 +131,19 @@ def test_bad_parameters_are_named():
         datasets.angle_activation_working(P, n_random=5, n_loop=0, input_blocks=("hand",))
     with pytest.raises(ValueError, match="max_excitation"):
         datasets.angle_activation_paper(P, max_excitation=np.zeros(9))
+
+
+def test_closed_loop_reaches():
+    d = datasets.closed_loop_reaches(P, n_long=3, n_short=4, short_rotation_deg=8.0, short_speed_rad_s=0.5, seed=7)
+    assert d.inputs.shape == (7, 6) and d.targets.shape == (7, 2)
+    theta, omega = columns(d, "theta"), columns(d, "omega")
+    np.testing.assert_allclose(theta[:3], np.tile(P.reference_posture_rad, (3, 1)))
+    np.testing.assert_array_equal(omega[:3], 0.0)
+    assert np.all(np.abs(omega[3:]) <= 0.5) and np.any(omega[3:] != 0.0)
+    hands = np.stack([np.asarray(jaxarm.endpoint(P, q)) for q in theta])
+    # a rotation of at most 8 deg per joint moves the hand by at most 8 deg x (sum of lever arms)
+    lever = float(np.sum(np.asarray(P.link_lengths_m)))
+    assert np.all(np.linalg.norm(d.targets[3:] - hands[3:], axis=1) <= 3 * np.radians(8.0) * lever)
+    again = datasets.closed_loop_reaches(P, n_long=3, n_short=4, short_rotation_deg=8.0, short_speed_rad_s=0.5,
+                                         seed=7)
+    np.testing.assert_array_equal(again.targets, d.targets)

@@ -88,15 +88,16 @@ def test_closed_loop_fitness_matches_the_loop_and_the_formula():
     assert task.components["held_fraction"].shape == (3,) and task.components["nonfinite"].sum() == 0
 
 
-def test_training_reaches_are_long_and_short_reaches_from_rest():
-    start, targets = tasks.training_reaches(P, n_long=3, n_short=4, seed=7, short_rotation_deg=8.0)
-    assert start.theta.shape == (7, 3) and targets.shape == (7, 2)
-    np.testing.assert_allclose(start.theta[:3], np.tile(P.reference_posture_rad, (3, 1)))
-    np.testing.assert_array_equal(start.omega, 0.0)
-    np.testing.assert_array_equal(start.activation, 0.0)
-    hands = np.stack([np.asarray(jaxarm.endpoint(P, q)) for q in start.theta])
-    distance = np.linalg.norm(np.asarray(targets) - hands, axis=1)
-    # an 8 deg rotation of every joint moves the hand by at most (sum of lever arms) x 8 deg
-    assert np.all(distance[3:] <= np.radians(8.0) * 3 * float(np.sum(np.asarray(P.link_lengths_m))))
-    again = tasks.training_reaches(P, n_long=3, n_short=4, seed=7, short_rotation_deg=8.0)[1]
-    np.testing.assert_array_equal(np.asarray(again), np.asarray(targets))
+def test_closed_loop_task_from_a_reach_dataset():
+    from experiments import datasets
+
+    d = datasets.closed_loop_reaches(P, n_long=1, n_short=2, seed=3)
+    f = features.AngleActivationFeatures.for_arm(P, inputs=("dtheta",))
+    task = tasks.ClosedLoopTask.from_dataset(P, reference.dls_policy(P), f, d, steps=4, hold_steps=2)
+    np.testing.assert_array_equal(np.asarray(task.start_state.theta), d.inputs[:, :3])
+    np.testing.assert_array_equal(np.asarray(task.start_state.omega), d.inputs[:, 3:])
+    np.testing.assert_array_equal(np.asarray(task.start_state.activation), 0.0)
+    np.testing.assert_array_equal(np.asarray(task.targets), d.targets)
+    with pytest.raises(ValueError, match="closed_loop_reaches"):
+        tasks.ClosedLoopTask.from_dataset(P, reference.dls_policy(P), f, datasets.Dataset(
+            d.inputs, d.targets, dict(d.meta, kind="position_activation")))
