@@ -80,6 +80,8 @@ class NEATConfig:
 
     # Structural mutations, per offspring.
     node_add_prob: float = 0.03
+    node_add_split_bias: bool = True  # False: never split a connection from the bias node (unless it is the
+    # genome's only enabled connection): a hidden node fed by the bias alone is a constant
     conn_add_prob: float = 0.05
     enabled_mutate_rate: float = 0.0  # per connection gene: the enabled flag is redrawn (50/50)
 

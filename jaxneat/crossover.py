@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxneat.arrays import lookup
 from jaxneat.config import NEATConfig
 from jaxneat.genome import FIELD_DTYPES, NODE_FIELDS, Population
-from jaxneat.graph import has_cycle, lookup, node_slots, row_keys
+from jaxneat.graph import has_cycle, node_slots
 from jaxneat.mutation import make_room, sort_genes
 
 
@@ -29,8 +30,8 @@ def crossover(children: Population, rows: np.ndarray, parents: Population, other
     valid = children.conn_valid[rows]
     child_row, slot = np.nonzero(valid)
     innovation = children.conn_innovation[rows][child_row, slot]
-    gene, found = _find_genes(parents.conn_valid, parents.conn_innovation, other[child_row], innovation)
-    parent_row, parent_slot = gene
+    parent_row = other[child_row]
+    parent_slot, found = lookup(parents.conn_innovation, parents.conn_valid, innovation, parent_row)
     # Matching genes: weight from either parent; disabled in either -> disabled with crossover_disable_prob.
     weight = children.conn_weight[rows][child_row, slot]
     enabled = children.conn_enabled[rows][child_row, slot]
@@ -49,8 +50,8 @@ def crossover(children: Population, rows: np.ndarray, parents: Population, other
         node_valid = children.node_valid[rows]
         child_row, slot = np.nonzero(node_valid)
         node_id = children.node_id[rows][child_row, slot]
-        (parent_row, parent_slot), found = _find_genes(parents.node_valid, parents.node_id, other[child_row],
-                                                       node_id)
+        parent_row = other[child_row]
+        parent_slot, found = lookup(parents.node_id, parents.node_valid, node_id, parent_row)
         take = np.flatnonzero(found)
         take = take[rng.random(take.size) < 0.5]
         for name in ("node_activation", "node_bias", "node_response"):
@@ -68,16 +69,6 @@ def _node_genes_vary(config: NEATConfig) -> bool:
     return any(getattr(config, f"{gene}_init_stdev") > 0 or getattr(config, f"{gene}_mutate_rate") > 0
                or getattr(config, f"{gene}_replace_rate") > 0 for gene in ("bias", "response")) \
         or (config.activation_mutate_rate > 0 and len(config.activation_options) > 1)
-
-
-def _find_genes(valid: np.ndarray, keys: np.ndarray, rows: np.ndarray, queries: np.ndarray):
-    """Locate gene ``queries[i]`` (innovation or node id) in genome ``rows[i]`` of a (P, M) key array
-    (valid prefix, ascending): ((row, slot) of each, found)."""
-    flat = row_keys(keys, valid).ravel()
-    q = (rows.astype(np.int64) << 32) | queries.astype(np.int64)
-    pos = np.minimum(np.searchsorted(flat, q), flat.size - 1)
-    found = flat[pos] == q
-    return np.divmod(pos, keys.shape[1]), found
 
 
 def _inherit_both(child: Population, genomes: np.ndarray, other: Population, config: NEATConfig,

@@ -15,17 +15,7 @@ import dataclasses
 
 import numpy as np
 
-
-def unique(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted unique values and, for every value, the index of its unique value (a lean ``np.unique``)."""
-    values = np.asarray(values).reshape(-1)
-    order = np.argsort(values, kind="stable")
-    ordered = values[order]
-    first = np.ones(ordered.size, bool)
-    first[1:] = ordered[1:] != ordered[:-1]
-    inverse = np.empty(values.size, np.int64)
-    inverse[order] = np.cumsum(first) - 1
-    return ordered[first], inverse
+from jaxneat.arrays import unique
 
 
 def pair_keys(conn_in: np.ndarray, conn_out: np.ndarray) -> np.ndarray:

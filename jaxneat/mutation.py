@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxneat.arrays import lookup, row_keys, unique
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
 from jaxneat.genome import CONN_FIELDS, NODE_FIELDS, NODE_HIDDEN, NODE_OUTPUT, Population, next_pow2
-from jaxneat.graph import adjacency, lookup, node_slots, reachability, row_keys
-from jaxneat.innovation import InnovationRecord, unique
+from jaxneat.graph import adjacency, node_slots, reachability
+from jaxneat.innovation import InnovationRecord
 
 
 def sample_initial(config: NEATConfig, gene: str, rng: np.random.Generator, size) -> np.ndarray:
@@ -145,6 +146,10 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
     if genomes.size == 0:
         return pop, record
     enabled = pop.conn_valid[genomes] & pop.conn_enabled[genomes]
+    if not config.node_add_split_bias and config.bias_node:
+        from_bias = pop.conn_in[genomes] == config.num_inputs
+        others = enabled & ~from_bias
+        enabled = np.where(others.any(axis=1, keepdims=True), others, enabled)
     pick = (rng.random(genomes.size) * enabled.sum(axis=1)).astype(np.int64)
     slot = np.argmax(np.cumsum(enabled, axis=1) > pick[:, None], axis=1)
     a, b = pop.conn_in[genomes, slot], pop.conn_out[genomes, slot]

@@ -16,6 +16,7 @@ import dataclasses
 
 import numpy as np
 
+from jaxneat.arrays import group_ranks
 from jaxneat.config import NEATConfig
 from jaxneat.crossover import crossover
 from jaxneat.genome import Population
@@ -68,12 +69,6 @@ def allocate_offspring(shares: np.ndarray, sizes: np.ndarray, allowed: np.ndarra
     return offspring
 
 
-def _ranks(counts: np.ndarray) -> np.ndarray:
-    """0, 1, ..., counts[0]-1, 0, 1, ..., counts[1]-1, ...: the position of each item within its group."""
-    starts = np.cumsum(counts) - counts
-    return np.arange(int(counts.sum())) - np.repeat(starts, counts)
-
-
 def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: np.ndarray,
               config: NEATConfig, rng: np.random.Generator, record: InnovationRecord,
               counts: dict) -> tuple[Population, InnovationRecord]:
@@ -89,7 +84,7 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
     children = offspring - elites
 
     elite_species = np.repeat(np.arange(k), elites)
-    elite_parent = order[starts[elite_species] + _ranks(elites)]
+    elite_parent = order[starts[elite_species] + group_ranks(elites)]
     species_of = np.repeat(np.arange(k), children)
     m = species_of.size
 
@@ -113,8 +108,8 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
 
     # Output order: per species, elites then children.
     out_starts = np.cumsum(offspring) - offspring
-    elite_rows = out_starts[elite_species] + _ranks(elites)
-    child_rows = out_starts[species_of] + elites[species_of] + _ranks(children)
+    elite_rows = out_starts[elite_species] + group_ranks(elites)
+    child_rows = out_starts[species_of] + elites[species_of] + group_ranks(children)
     source = np.empty(int(offspring.sum()), np.int64)
     source[elite_rows] = elite_parent
     source[child_rows] = np.where(crossing, fitter, first)

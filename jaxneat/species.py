@@ -16,9 +16,9 @@ import dataclasses
 
 import numpy as np
 
+from jaxneat.arrays import group_ranks, unique
 from jaxneat.config import NEATConfig
 from jaxneat.genome import Population
-from jaxneat.innovation import unique
 
 
 class _Reference:
@@ -31,7 +31,7 @@ class _Reference:
     def __init__(self, ref: Population, rows=None):
         innovation, valid, weight = _genes(ref, rows)
         self.innovations = unique(innovation[valid])[0]
-        self.count = valid.sum(axis=1)
+        self.count = valid.sum(axis=1, dtype=np.int32)
         k, width = valid.shape[0], self.innovations.size
         r, slot = np.nonzero(valid)
         column = np.searchsorted(self.innovations, innovation[r, slot])
@@ -53,17 +53,18 @@ class _Reference:
 
     def gene_distance(self, innovation, valid, column, known, config):
         """(R, k) gene-count part c1 E / N + c2 D / N and the number of matching genes."""
-        n_genomes = valid.shape[0]
-        onehot = np.zeros((n_genomes, self.innovations.size), bool)
-        rows, slots = np.nonzero(known)
-        onehot[rows, column[rows, slots]] = True
-        matching = _common_bits(_bitsets(onehot), self.bits)
-        count = valid.sum(axis=1)
+        n_genomes, width = valid.shape[0], self.innovations.size
+        onehot = np.zeros((n_genomes, width + 1), bool)  # the last column collects unknown genes
+        onehot[np.arange(n_genomes)[:, None], np.where(known, column, width)] = True
+        matching = _common_bits(_bitsets(onehot[:, :width]), self.bits)
+        count = valid.sum(axis=1, dtype=np.int32)
         unmatched = count[:, None] + self.count[None, :] - 2 * matching  # E + D
         c1, c2 = config.compatibility_excess_coefficient, config.compatibility_disjoint_coefficient
         part = c2 * unmatched
         if c1 != c2:  # c1 E + c2 D = c2 (E + D) + (c1 - c2) E
             part = part + (c1 - c2) * self.excess(innovation, valid, count)
+        if max(count.max(initial=0), self.count.max(initial=0)) < config.compatibility_normalize_min_genes:
+            return part, matching  # N = 1 for every pair
         larger = np.maximum(count[:, None], self.count[None, :])
         return part / np.where(larger < config.compatibility_normalize_min_genes, 1, np.maximum(larger, 1)), matching
 
@@ -114,7 +115,7 @@ def _common_bits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = np.zeros((a.shape[0], b.shape[0]), np.uint16)
     for word in range(a.shape[1]):
         out += np.bitwise_count(a[:, word, None] & b[None, :, word])
-    return out.astype(np.int64)
+    return out.astype(np.int32)
 
 
 def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
@@ -134,31 +135,62 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
     """For each genome ``rows[i]`` (every genome if None), the first reference within ``threshold``
     (-1 if none).
 
-    The gene-count part is computed for all pairs; the weight term only for each genome's next candidate
+    The gene-count part depends only on a genome's set of innovations, so it is computed once per distinct
+    set (most children share their parent's); the weight term only for each genome's next few candidates
     (gene-count part below the threshold), round after round, so most pairs never need it.
     """
     innovation, valid, weight = _genes(pop, rows)
     column, known = ref.columns(innovation, valid)
-    distance, matching = ref.gene_distance(innovation, valid, column, known, config)
+    structure, structure_of = _distinct_gene_sets(innovation, valid)
+    distance, matching = ref.gene_distance(innovation[structure], valid[structure], column[structure],
+                                           known[structure], config)
     candidate = distance < threshold
-    found = np.full(valid.shape[0], -1, np.int64)
     if config.compatibility_weight_coefficient == 0:
-        has = candidate.any(axis=1)
-        found[has] = np.argmax(candidate[has], axis=1)
-        return found
-    active = np.flatnonzero(candidate.any(axis=1))
+        return np.where(candidate.any(axis=1), np.argmax(candidate, axis=1), -1)[structure_of]
+    found = np.full(valid.shape[0], -1, np.int64)
+    # Candidate references of each gene set, in reference order; each genome walks its set's list.
+    pair_structure, pair_ref = np.nonzero(candidate)
+    per_structure = np.bincount(pair_structure, minlength=structure.size)
+    first_pair = (np.cumsum(per_structure) - per_structure)[structure_of]
+    remaining = per_structure[structure_of]
+    done = np.zeros(valid.shape[0], np.int64)
+    active = np.flatnonzero(remaining > 0)
     while active.size:
-        first = np.argmax(candidate[active], axis=1)
-        total = distance[active, first] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
-            weight, column, known, active, first, matching[active, first])
-        close = total < threshold
-        found[active[close]] = first[close]
-        far, far_first = active[~close], first[~close]
-        candidate[far, far_first] = False
-        active = far[candidate[far].any(axis=1)]
+        take = np.minimum(_CANDIDATES_PER_ROUND, remaining[active] - done[active])
+        genome = np.repeat(active, take)
+        pair = first_pair[genome] + done[genome] + group_ranks(take)
+        ref_index, s = pair_ref[pair], pair_structure[pair]
+        total = distance[s, ref_index] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
+            weight, column, known, genome, ref_index, matching[s, ref_index])
+        close = np.flatnonzero(total < threshold)
+        firsts = close[np.r_[True, genome[close][1:] != genome[close][:-1]]] if close.size else close
+        found[genome[firsts]] = ref_index[firsts]
+        done[active] += take
+        active = active[(found[active] < 0) & (done[active] < remaining[active])]
     return found
 
 
+def _distinct_gene_sets(innovation: np.ndarray, valid: np.ndarray):
+    """Indices of one genome per distinct set of innovations, and each genome's set (index into those).
+
+    Sets are grouped by a 64-bit hash of their innovations and the grouping is then checked exactly
+    (np.unique over whole rows in the astronomically unlikely case of a collision).
+    """
+    keyed = np.where(valid, innovation, -1)
+    mixed = (keyed.astype(np.uint64) + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+    mixed ^= mixed >> np.uint64(31)
+    mixed *= np.uint64(0xBF58476D1CE4E5B9)
+    mixed ^= mixed >> np.uint64(29)
+    digest = (mixed * np.uint64(2) + np.arange(keyed.shape[1], dtype=np.uint64)).sum(axis=1)
+    _, structure_of = unique(digest)
+    first = np.full(structure_of.max(initial=-1) + 1, keyed.shape[0], np.int64)
+    np.minimum.at(first, structure_of, np.arange(keyed.shape[0]))
+    if not np.array_equal(keyed, keyed[first[structure_of]]):
+        _, first, structure_of = np.unique(keyed, axis=0, return_index=True, return_inverse=True)
+    return first, structure_of.reshape(-1)
+
+
+_CANDIDATES_PER_ROUND = 4
 _FOUNDER_BLOCK = 64
 
 

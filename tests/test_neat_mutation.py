@@ -105,6 +105,21 @@ def test_add_node_splits_a_connection():
         assert g.conn_enabled[into[0]] and g.conn_enabled[out_of[0]]
 
 
+def test_connections_from_the_bias_node_are_not_split_when_configured():
+    c = config(node_add_split_bias=False)  # bias node id 3
+    pop, record = start(200, c)
+    pop, record = add_nodes(pop, np.ones(200, bool), c, np.random.default_rng(0), record, {})
+    split = pop.conn_valid & ~pop.conn_enabled
+    assert split.sum() == 200 and not np.any(split & (pop.conn_in == 3))
+    only_bias = start(1, c)[0]
+    only_bias.conn_enabled[0, only_bias.conn_in[0] != 3] = False
+    only_bias, _ = add_nodes(only_bias, np.ones(1, bool), c, np.random.default_rng(0), record, {})
+    assert only_bias.hidden_count()[0] == 1
+    pop, _ = add_nodes(start(200, config())[0], np.ones(200, bool), config(), np.random.default_rng(0),
+                       start(1, config())[1], {})
+    assert np.any(pop.conn_valid & ~pop.conn_enabled & (pop.conn_in == 3))  # default: any connection
+
+
 def test_same_split_in_one_generation_gets_the_same_node_id_and_innovations():
     c = config()
     pop, record = start(2, c)

@@ -1,0 +1,53 @@
+"""Small vectorised array helpers shared by the evolution modules: per-row sorted lookups, lean unique,
+positions within groups."""
+
+from __future__ import annotations
+
+import numpy as np
+
+_EMPTY_KEY = (1 << 31) - 1  # larger than any node id or innovation number (int32)
+
+
+def row_keys(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """int64 keys ``row << 32 | value`` ((R, M) -> (R, M)); empty slots get a key after every valid one.
+
+    Rows whose valid values are ascending and form a prefix give keys sorted over the whole array, so one
+    ``np.searchsorted`` looks values up in every row at once.
+    """
+    rows = np.arange(values.shape[0], dtype=np.int64)[:, None] << 32
+    return rows | np.where(valid, values, _EMPTY_KEY).astype(np.int64)
+
+
+def lookup(sorted_values: np.ndarray, sorted_valid: np.ndarray, queries: np.ndarray,
+           query_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Position of each query in its row of ``sorted_values`` (valid prefix, ascending), and whether found.
+
+    ``queries`` is (R, M) (row r searches row r), or 1-D together with ``query_rows``. Positions of missing
+    queries are clipped into the row and must be masked by ``found``.
+    """
+    width = sorted_values.shape[1]
+    keys = row_keys(sorted_values, sorted_valid).ravel()
+    if query_rows is None:
+        query_rows = np.broadcast_to(np.arange(queries.shape[0])[:, None], queries.shape)
+    q = (query_rows.astype(np.int64) << 32) | queries.astype(np.int64)
+    pos = np.minimum(np.searchsorted(keys, q), keys.size - 1)
+    found = keys[pos] == q
+    return (pos - query_rows.astype(np.int64) * width).clip(0, width - 1), found
+
+
+def unique(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted unique values and, for every value, the index of its unique value (a lean ``np.unique``)."""
+    values = np.asarray(values).reshape(-1)
+    order = np.argsort(values, kind="stable")
+    ordered = values[order]
+    first = np.ones(ordered.size, bool)
+    first[1:] = ordered[1:] != ordered[:-1]
+    inverse = np.empty(values.size, np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return ordered[first], inverse
+
+
+def group_ranks(counts: np.ndarray) -> np.ndarray:
+    """0, 1, ..., counts[0]-1, 0, 1, ..., counts[1]-1, ...: the position of each item within its group."""
+    starts = np.cumsum(counts) - counts
+    return np.arange(int(counts.sum())) - np.repeat(starts, counts)
