@@ -1,12 +1,190 @@
 """Command line of the project: `python -m experiments SUBCOMMAND ...`.
 
 Each subcommand is one `add_<name>(subparsers)` function that defines its arguments and sets `run` to the
-function executing it; `main` dispatches. Subcommands: arm-demo.
+function executing it; `main` dispatches, and prints a user error (a bad config, folder or CSV) as one line
+with exit status 2. Subcommands: run, list, reach, show, config-doc, arm-demo.
 """
 
 import argparse
+import math
 import pathlib
 import sys
+
+from experiments.config import ConfigError
+
+CONFIGS = pathlib.Path(__file__).resolve().parent / "configs"
+RUNS = pathlib.Path("runs")
+
+
+class UsageError(ValueError):
+    """A bad command-line argument or input file (the message names it)."""
+
+
+def shipped_configs() -> list[pathlib.Path]:
+    return sorted(CONFIGS.glob("*.toml"))
+
+
+def find_config(name_or_path: str) -> tuple[pathlib.Path, str]:
+    """(path, config name) of a config file path or the name of a shipped config."""
+    path = pathlib.Path(name_or_path)
+    if path.is_file():
+        return path, path.stem
+    shipped = CONFIGS / f"{name_or_path}.toml"
+    if shipped.is_file():
+        return shipped, name_or_path
+    names = ", ".join(p.stem for p in shipped_configs())
+    raise UsageError(f"{name_or_path}: no such config file, and no shipped config of that name (shipped: {names})")
+
+
+def default_folder(name: str, seed: int, resume: bool) -> pathlib.Path:
+    """runs/NAME-seedN; a new run takes the first of runs/NAME-seedN, -2, -3, ... not yet used, --resume the
+    last one used."""
+    candidates = (RUNS / f"{name}-seed{seed}{'' if k == 1 else f'-{k}'}" for k in range(1, 10_000))
+    used = lambda folder: folder.exists() and any(folder.iterdir())
+    if not resume:
+        return next(folder for folder in candidates if not used(folder))
+    last = None
+    for folder in candidates:
+        if not used(folder):
+            break
+        last = folder
+    if last is None:
+        raise UsageError(f"--resume: no run folder {RUNS / f'{name}-seed{seed}'} (pass --out DIR)")
+    return last
+
+
+def run(args):
+    """Run an experiment (datasets, NEAT training, evaluation, figures) into one folder."""
+    from experiments import config as schema
+    from experiments import runner
+
+    path, name = find_config(args.config)
+    text = path.read_text()
+    config = schema.resolve(text, str(path), seed=args.seed, assignments=args.set)
+    folder = pathlib.Path(args.out) if args.out else default_folder(name, config.seed, args.resume)
+    assignments = ([f"seed={args.seed}"] if args.seed is not None else []) + list(args.set)
+    runner.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
+                   resume=args.resume)
+    runner.run(folder)
+    return 0
+
+
+def add_run(subparsers):
+    parser = subparsers.add_parser("run", help="run an experiment config into a run folder", description=run.__doc__)
+    parser.add_argument("config", metavar="CONFIG", help="a config file (TOML) or the name of a shipped config "
+                        "(see `list`)")
+    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/CONFIG-seedN)")
+    parser.add_argument("--seed", type=int, help="the NEAT seed (the config's `seed` key)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config key, e.g. --set controllers.position_angle.stages.0.generations=5 "
+                             "(value: a TOML literal); repeatable")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out (default: the last "
+                        "runs/CONFIG-seedN) where it stopped")
+    parser.set_defaults(run=run)
+
+
+def list_configs(args):
+    """The shipped configs, one line each: name, experiment kind, description."""
+    from experiments import config as schema
+
+    for path in shipped_configs():
+        try:
+            config = schema.parse_text(path.read_text(), str(path))
+            print(f"{path.stem:12s} {config.experiment:8s} {config.description}")
+        except ConfigError as error:
+            print(f"{path.stem:12s} invalid: {error}")
+    return 0
+
+
+def add_list(subparsers):
+    parser = subparsers.add_parser("list", help="list the shipped configs", description=list_configs.__doc__)
+    parser.set_defaults(run=list_configs)
+
+
+def read_targets(path) -> list[tuple[float, float]]:
+    """Targets (x, y) in m from a CSV file with the header `x,y`, one target per row."""
+    path = pathlib.Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as error:
+        raise UsageError(f"--targets {path}: {error.strerror}") from None
+    if not lines or [c.strip().lower() for c in lines[0].split(",")] != ["x", "y"]:
+        raise UsageError(f"{path} line 1: expected the header x,y, got {lines[0] if lines else ''!r}")
+    targets = []
+    for number, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cells = line.split(",")
+        try:
+            x, y = (float(c) for c in cells)
+        except ValueError:
+            raise UsageError(f"{path} line {number}: expected two numbers x,y in m, got {line!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise UsageError(f"{path} line {number}: the target must be finite, got {line!r}")
+        targets.append((x, y))
+    if not targets:
+        raise UsageError(f"{path}: no targets after the header")
+    return targets
+
+
+def reach(args):
+    """Run the trained control model of a run from its initial posture on the targets of a CSV file (header
+    x,y; metres, in the frame of jaxarm.endpoint) and write the per-target results and their summary as JSON."""
+    from experiments import runner
+
+    targets = read_targets(args.targets)
+    result = runner.reach_targets(args.run_dir, targets, args.steps, args.controller)
+    out = pathlib.Path(args.out) if args.out else pathlib.Path(args.targets).with_suffix(".reach.json")
+    runner.write_json(out, result)
+    s = result["summary"]
+    print(f"{args.controller}: held {100 * s['success_rate']:.1f} % of {s['n']}, median {1e3 * s['median_error_m']:.2f} "
+          f"mm, mean {1e3 * s['mean_error_m']:.2f} mm, p95 {1e3 * s['p95_error_m']:.2f} mm")
+    print(out)
+    return 0
+
+
+def add_reach(subparsers):
+    parser = subparsers.add_parser("reach", help="run a trained control model on targets from a CSV file",
+                                   description=reach.__doc__)
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder")
+    parser.add_argument("--targets", required=True, metavar="FILE.csv", help="targets, header x,y, in m")
+    parser.add_argument("--out", metavar="FILE.json", help="output (default: FILE.reach.json next to the CSV)")
+    parser.add_argument("--steps", type=int, help="control steps of 50 ms (default: the run's evaluation.steps)")
+    parser.add_argument("--controller", default="neat_pa+neat_aa_working", metavar="COMBINATION",
+                        help="reference, or PA+AA with PA in {dls, neat_pa}, AA in {classical, neat_aa_working, "
+                             "neat_aa_paper} (default: neat_pa+neat_aa_working)")
+    parser.set_defaults(run=reach)
+
+
+def show(args):
+    """A short summary of a run: config, stages done, best fitness per controller, reach summaries, figures."""
+    from experiments import runner
+
+    print(runner.summary(args.run_dir))
+    return 0
+
+
+def add_show(subparsers):
+    parser = subparsers.add_parser("show", help="summarise a run folder", description=show.__doc__)
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder")
+    parser.set_defaults(run=show)
+
+
+def config_doc(args):
+    """Print the Markdown table of every config key of an experiment kind, with its default and meaning."""
+    from experiments import config as schema
+
+    print(schema.key_table(args.experiment), end="")
+    return 0
+
+
+def add_config_doc(subparsers):
+    from experiments.config import EXPERIMENTS
+
+    parser = subparsers.add_parser("config-doc", help="print the table of config keys (Markdown)",
+                                   description=config_doc.__doc__)
+    parser.add_argument("--experiment", default="reach", choices=sorted(EXPERIMENTS), help="experiment kind")
+    parser.set_defaults(run=config_doc)
 
 
 def arm_demo(args):
@@ -67,10 +245,17 @@ def add_arm_demo(subparsers):
 def build_parser():
     parser = argparse.ArgumentParser(prog="python -m experiments", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
-    add_arm_demo(subparsers)
+    for add in (add_run, add_list, add_reach, add_show, add_config_doc, add_arm_demo):
+        add(subparsers)
     return parser
 
 
 def main(argv=None):
+    from experiments.runner import RunError
+
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except (ConfigError, UsageError, RunError) as error:
+        print(f"python -m experiments {args.command}: error: {error}", file=sys.stderr)
+        return 2

@@ -1,0 +1,256 @@
+"""The command line end to end on the shipped smoke config (every stage of a reach run on toy sizes): run,
+reach, show, list, config-doc, and the errors a user can make."""
+
+import contextlib
+import io
+import dataclasses
+import json
+import pathlib
+import re
+
+import numpy as np
+import pytest
+
+from experiments import cli, runner
+from experiments import config as schema
+from experiments.datasets import Dataset
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def run_cli(*argv):
+    """(exit status, stdout, stderr) of `python -m experiments ARGV`, in process."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli.main([str(a) for a in argv])
+    return status, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runs") / "smoke"
+    status, out, err = run_cli("run", "smoke", "--out", folder)
+    assert status == 0, err
+    return folder, out, json.loads((folder / "metrics.json").read_text())
+
+
+def test_run_prints_one_line_per_generation_a_line_per_stage_and_the_results(smoke):
+    folder, out, metrics = smoke
+    lines = out.splitlines()
+    pa = [l for l in lines if re.match(r"\[position_angle 0_regression\] gen +\d+ \| best [\d.]+ \| mean", l)]
+    assert len(pa) == 3 and all("champion wmse" in l and "nrmse" in l for l in pa)
+    closed = [l for l in lines if l.startswith("[angle_activation_working 1_closed_loop] gen")]
+    assert len(closed) == 2 and all("held_fraction" in l for l in closed)
+    for stage, record in metrics["stages"].items():
+        assert f"stage {stage}: {record['wall_s']:.1f} s" in lines
+    table = lines.index(next(l for l in lines if l.startswith("combination")))
+    assert [l.split()[0] for l in lines[table + 1:table + 3]] == ["reference", "neat_pa+neat_aa_working"]
+    printed = [pathlib.Path(l) for l in lines if l.endswith(".png")]
+    assert printed == [folder / p for p in metrics["figures"]] and len(printed) == 7
+    for path in printed:
+        assert path.read_bytes()[:8] == PNG
+
+
+def test_the_run_folder_holds_config_datasets_checkpoints_genomes_and_evaluations(smoke):
+    import jaxarm
+    from experiments import datasets
+    from jaxneat import load_checkpoint, load_genome
+
+    folder, _, metrics = smoke
+    assert (folder / "config.toml").read_text() == (cli.CONFIGS / "smoke.toml").read_text()
+    config = runner.config_as_run(folder)
+    assert config == schema.resolve((cli.CONFIGS / "smoke.toml").read_text())
+    p = jaxarm.default_params()
+    rebuilt = datasets.position_angle_paper(p, **dataclasses.asdict(config.datasets.position_angle))
+    saved = Dataset.load(folder / "datasets" / "position_angle")
+    np.testing.assert_array_equal(saved.inputs, rebuilt.inputs)
+    assert saved.meta == json.loads(json.dumps(rebuilt.meta))
+    for name in ("angle_activation_working", "closed_loop_reaches"):
+        assert Dataset.load(folder / "datasets" / name).size == metrics["datasets"][name]["num_samples"]
+    assert "angle_activation_paper" not in metrics["datasets"]  # not enabled: not built
+    for name, stages in (("position_angle", ["0_regression"]),
+                         ("angle_activation_working", ["0_regression", "1_closed_loop"])):
+        history = json.loads((folder / "controllers" / f"{name}.history.json").read_text())
+        assert len(history) == metrics["controllers"][name]["generations"]
+        state = load_checkpoint(folder / "checkpoints" / f"{name}.{stages[-1]}.npz")
+        assert state.generation == len(history)
+        genome = load_genome(folder / "controllers" / f"{name}.genome.json")
+        assert genome == load_genome(folder / "controllers" / f"{name}.{stages[-1]}.genome.json")
+        assert genome.fitness == state.best_genome.fitness == metrics["controllers"][name]["best_fitness"]
+        assert runner.load_features(folder / "controllers" / f"{name}.features.json") == runner.make_features(
+            name, config, p)
+    n = metrics["evaluation"]["n_reaches"]
+    with np.load(folder / "evaluation" / "reference.npz") as saved:
+        assert saved["error_m"].shape == (8, n) and saved["figure_theta"].shape == (9, 3)
+        rows = metrics["reach"]["reference"]["targets"]
+        np.testing.assert_allclose(saved["error_m"][-1], [r["final_error_m"] for r in rows])
+
+
+def test_metrics_json_follows_the_documented_schema(smoke):
+    folder, _, m = smoke
+    assert m["format"] == "experiments-metrics" and m["version"] == 1
+    assert (m["experiment"], m["config_name"], m["seed"], m["complete"]) == ("reach", "smoke", 0, True)
+    assert m["wall_s"] == pytest.approx(sum(s["wall_s"] for s in m["stages"].values()))
+    assert list(m["stages"]) == [
+        "datasets.position_angle", "datasets.angle_activation_working", "datasets.closed_loop_reaches",
+        "train.position_angle.0_regression", "train.angle_activation_working.0_regression",
+        "train.angle_activation_working.1_closed_loop", "evaluate", "figures"]
+    for c in m["controllers"].values():
+        for key, kind in (("best_fitness", float), ("generations", int), ("hidden_nodes", int),
+                          ("enabled_connections", int), ("train_wall_s", float), ("eval_s", float),
+                          ("reproduction_s", float), ("pop_size", int), ("genome", str), ("stages", list)):
+            assert isinstance(c[key], kind), key
+        assert 0 <= c["best_fitness"] <= 1 and c["generations"] == sum(s["generations"] for s in c["stages"])
+        assert c["best_fitness"] == c["stages"][-1]["best_fitness"]
+    assert m["controllers"]["position_angle"]["generations"] == 3
+    assert [s["fitness"] for s in m["controllers"]["angle_activation_working"]["stages"]] == ["regression",
+                                                                                               "closed_loop"]
+    assert set(m["controllers"]["angle_activation_working"]["stages"][1]["components"]) == {
+        "mean_final_error_m", "held_fraction", "nonfinite"}
+    e = m["evaluation"]
+    assert (e["n_targets"], e["n_starts"], e["n_reaches"], e["steps"], e["hold_steps"]) == (3, 1, 3, 8, 3)
+    training = np.concatenate([np.reshape(Dataset.load(folder / "datasets" / "position_angle").meta["params"]
+                                          ["targets_m"], (-1, 2)),
+                               Dataset.load(folder / "datasets" / "closed_loop_reaches").targets])
+    held_out = np.asarray(e["targets_m"])
+    assert np.linalg.norm(held_out[:, None] - training[None], axis=-1).min() >= 0.01  # disjoint
+    for name in ("reference", "neat_pa+neat_aa_working"):
+        r = m["reach"][name]
+        assert set(r["summary"]) == {"success_rate", "median_error_m", "mean_error_m", "p95_error_m", "n"}
+        assert {"final_success_rate", "reached_rate", "median_min_error_m", "median_steps_to_1cm",
+                "median_final_speed_mps", "jitter_m"} <= set(r["diagnostics"])
+        assert len(r["targets"]) == r["summary"]["n"] == 3
+        assert r["summary"]["success_rate"] == pytest.approx(np.mean([t["success"] for t in r["targets"]]))
+        assert r["summary"]["median_error_m"] == pytest.approx(np.median([t["final_error_m"] for t in r["targets"]]))
+        for row in r["targets"]:
+            assert set(row) == {"x", "y", "final_error_m", "min_error_m", "final_speed_mps", "steps_to_1cm",
+                                "success", "start"}
+            assert row["min_error_m"] <= row["final_error_m"]
+
+
+def write_csv(path, rows, header="x,y"):
+    path.write_text("\n".join([header] + [f"{x},{y}" for x, y in rows]) + "\n")
+    return path
+
+
+def test_reach_writes_the_documented_json_and_agrees_with_the_evaluation(smoke, tmp_path):
+    folder, _, m = smoke
+    # the held-out targets and the figure target: the batch the evaluation ran, from the same start posture
+    targets = m["evaluation"]["targets_m"] + [list(runner.figure_target(runner.arm_params(
+        runner.config_as_run(folder)), runner.config_as_run(folder)))]
+    csv = write_csv(tmp_path / "targets.csv", targets)
+    status, out, err = run_cli("reach", folder, "--targets", csv)
+    assert status == 0, err
+    out_path = tmp_path / "targets.reach.json"
+    assert out.splitlines()[-1] == str(out_path)
+    result = json.loads(out_path.read_text())
+    assert {"targets", "summary"} <= set(result) and result["controller"] == "neat_pa+neat_aa_working"
+    assert set(result["summary"]) == {"success_rate", "median_error_m", "mean_error_m", "p95_error_m", "n"}
+    assert result["summary"]["n"] == 4 and isinstance(result["summary"]["success_rate"], float)
+    for row, (x, y) in zip(result["targets"], targets):
+        assert set(row) == {"x", "y", "final_error_m", "min_error_m", "final_speed_mps", "steps_to_1cm", "success"}
+        assert (row["x"], row["y"]) == pytest.approx((x, y))
+        assert isinstance(row["final_error_m"], float) and isinstance(row["success"], bool)
+        assert row["steps_to_1cm"] is None or isinstance(row["steps_to_1cm"], int)
+    for row, evaluated in zip(result["targets"], m["reach"]["neat_pa+neat_aa_working"]["targets"]):
+        assert row["final_error_m"] == pytest.approx(evaluated["final_error_m"], rel=1e-5, abs=1e-7)
+        assert row["success"] == evaluated["success"]
+    status, _, _ = run_cli("reach", folder, "--targets", csv, "--out", tmp_path / "o.json", "--steps", 8,
+                           "--controller", "reference")
+    assert status == 0
+    result = json.loads((tmp_path / "o.json").read_text())
+    assert (result["steps"], result["controller"]) == (8, "reference")
+    for row, evaluated in zip(result["targets"], m["reach"]["reference"]["targets"]):
+        assert row["final_error_m"] == pytest.approx(evaluated["final_error_m"], rel=1e-5, abs=1e-7)
+
+
+@pytest.mark.parametrize("content, message", [
+    ("x;y\n0.1;0.2\n", "line 1: expected the header x,y"),
+    ("", "line 1: expected the header x,y"),
+    ("x,y\n0.1,0.2\n0.3\n", "line 3: expected two numbers x,y in m, got '0.3'"),
+    ("x,y\n0.1,zero\n", "line 2: expected two numbers x,y in m"),
+    ("x,y\n0.1,0.2,0.3\n", "line 2: expected two numbers"),
+    ("x,y\nnan,0.2\n", "line 2: the target must be finite"),
+    ("x,y\n\n", "no targets after the header"),
+])
+def test_reach_rejects_a_bad_csv_naming_the_line(smoke, tmp_path, content, message):
+    csv = tmp_path / "bad.csv"
+    csv.write_text(content)
+    status, _, err = run_cli("reach", smoke[0], "--targets", csv)
+    assert status == 2 and message in err and str(csv) in err
+
+
+def test_reach_errors(smoke, tmp_path):
+    csv = write_csv(tmp_path / "t.csv", [(0.0, 0.4)])
+    status, _, err = run_cli("reach", smoke[0], "--targets", csv, "--steps", 2)
+    assert status == 2 and "--steps must be >= evaluation.hold_steps (3)" in err
+    status, _, err = run_cli("reach", smoke[0], "--targets", csv, "--controller", "neat_pa+neat_aa_paper")
+    assert status == 2 and "no trained angle_activation_paper controller" in err
+    status, _, err = run_cli("reach", tmp_path, "--targets", csv)
+    assert status == 2 and "not a run folder" in err
+    status, _, err = run_cli("reach", smoke[0], "--targets", tmp_path / "missing.csv")
+    assert status == 2 and "missing.csv" in err
+
+
+def test_show_summarises_the_run(smoke):
+    folder, _, m = smoke
+    status, out, _ = run_cli("show", folder)
+    assert status == 0
+    assert out.startswith(f"run smoke (reach, seed 0) in {folder}: complete")
+    assert "stages done: datasets.position_angle (" in out and "figures (" in out
+    for name, c in m["controllers"].items():
+        assert f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {c['generations']} generations" in out
+    assert "reach: 3 held-out targets x 1 start posture(s), 8 steps" in out
+    assert re.search(r"^reference +[\d.]+ ", out, flags=re.M) and str(folder / "figures" / "reach_errors.png") in out
+
+
+def test_list_shows_every_shipped_config_with_kind_and_description():
+    status, out, _ = run_cli("list")
+    lines = out.splitlines()
+    assert status == 0 and len(lines) == len(cli.shipped_configs())
+    for line, path in zip(lines, cli.shipped_configs()):
+        config = schema.parse_text(path.read_text())
+        assert line.split()[:2] == [path.stem, "reach"] and line.endswith(config.description)
+
+
+def test_config_doc_prints_the_key_table():
+    status, out, _ = run_cli("config-doc")
+    assert status == 0 and out == schema.key_table("reach")
+
+
+def test_run_errors_are_one_line_with_status_2(smoke, tmp_path):
+    status, _, err = run_cli("run", "nonexistent")
+    assert status == 2 and "no shipped config of that name (shipped: paper, quick, smoke)" in err
+    status, _, err = run_cli("run", "smoke", "--out", smoke[0])
+    assert status == 2 and "exists and is not empty: pass --resume" in err
+    status, _, err = run_cli("run", "smoke", "--out", tmp_path / "new", "--resume")
+    assert status == 2 and "holds no run" in err
+    status, _, err = run_cli("run", "smoke", "--out", smoke[0], "--resume", "--set", "evaluation.n_targets=4")
+    assert status == 2 and "the config differs from the one" in err and "evaluation.n_targets" in err
+    status, _, err = run_cli("run", "smoke", "--set", "evaluation.n_targest=4")
+    assert status == 2 and err.strip() == ("python -m experiments run: error: evaluation.n_targest: unknown key "
+                                           "(did you mean n_targets?)")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[evaluation\n")
+    status, _, err = run_cli("run", bad)
+    assert status == 2 and "not valid TOML" in err
+
+
+def test_resume_of_a_finished_run_skips_every_stage(smoke):
+    folder, _, metrics = smoke
+    status, out, _ = run_cli("run", "smoke", "--out", folder, "--resume")
+    assert status == 0
+    for stage in metrics["stages"]:
+        assert f"stage {stage}: done before, skipped" in out
+    assert json.loads((folder / "metrics.json").read_text())["reach"] == metrics["reach"]
+
+
+def test_default_run_folders(tmp_path, monkeypatch):
+    monkeypatch.setattr(cli, "RUNS", tmp_path / "runs")
+    assert cli.default_folder("quick", 3, resume=False) == tmp_path / "runs" / "quick-seed3"
+    with pytest.raises(cli.UsageError, match="--resume: no run folder"):
+        cli.default_folder("quick", 3, resume=True)
+    (tmp_path / "runs" / "quick-seed3").mkdir(parents=True)
+    (tmp_path / "runs" / "quick-seed3" / "metrics.json").write_text("{}")
+    assert cli.default_folder("quick", 3, resume=False) == tmp_path / "runs" / "quick-seed3-2"
+    assert cli.default_folder("quick", 3, resume=True) == tmp_path / "runs" / "quick-seed3"

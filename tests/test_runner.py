@@ -1,0 +1,89 @@
+"""Run orchestration (experiments.runner): a run interrupted anywhere and resumed ends with the same genomes
+and metrics, bit for bit, as an uninterrupted one; the fitness restart between training stages."""
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from experiments import config as schema
+from experiments import runner
+
+SMOKE = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs" / "smoke.toml"
+TIMES = ("wall_s", "eval_s", "reproduction_s", "train_wall_s", "eval_seconds", "reproduction_seconds")
+
+
+def without_times(value):
+    if isinstance(value, dict):
+        return {k: without_times(v) for k, v in value.items() if k not in TIMES}
+    if isinstance(value, list):
+        return [without_times(v) for v in value]
+    return value
+
+
+def start(folder, text, resume=False):
+    config = schema.resolve(text, assignments=["figures.enabled=false"])  # figures: tests/test_cli.py
+    runner.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, resume=resume)
+
+
+def results(folder):
+    """Everything a run produced except wall times: metrics, histories, genomes."""
+    folder = pathlib.Path(folder)
+    files = {p.relative_to(folder).as_posix(): without_times(json.loads(p.read_text()))
+             for p in sorted((folder / "controllers").glob("*.json"))}
+    return without_times(json.loads((folder / "metrics.json").read_text())), files
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("straight")
+    start(folder, SMOKE.read_text())
+    runner.run(folder, echo=lambda line: None)
+    return results(folder)
+
+
+# PA has 3 generations, AA 2 regression + 2 closed-loop; checkpoints every 2 generations. Stopping after 2
+# resumes from a mid-stage checkpoint; after 4 loses an unsaved generation of the AA regression stage; after
+# 6 stops in the first closed-loop generation, before that stage's first checkpoint.
+@pytest.mark.parametrize("stop", [2, 4, 6])
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted, stop):
+    text = SMOKE.read_text()
+    start(tmp_path, text)
+    with pytest.raises(runner.Interrupted):
+        runner.run(tmp_path, echo=lambda line: None, stop_after_generations=stop)
+    assert not json.loads((tmp_path / "metrics.json").read_text())["complete"]
+    lines = []
+    start(tmp_path, text, resume=True)
+    runner.run(tmp_path, echo=lines.append)
+    assert "stage datasets.position_angle: done before, skipped" in lines
+    if stop == 2:
+        assert "[position_angle 0_regression] resumed from checkpoints/position_angle.0_regression.npz at " \
+               "generation 2" in lines
+    metrics, files = results(tmp_path)
+    assert metrics == uninterrupted[0]
+    assert files == uninterrupted[1]
+
+
+def test_resume_refuses_another_config(tmp_path):
+    text = SMOKE.read_text()
+    start(tmp_path, text)
+    with pytest.raises(runner.RunError, match="differs .* at: seed"):
+        start(tmp_path, "seed = 4\n" + text, resume=True)
+    with pytest.raises(runner.RunError, match="exists and is not empty"):
+        start(tmp_path, text)
+
+
+def test_restart_fitness_clears_stagnation_and_the_best_genome():
+    from jaxneat import NEAT, NEATConfig
+
+    neat = NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=1, pop_size=20))
+    state = neat.init(0)
+    for _ in range(3):
+        state, _ = neat.tell(state, np.linspace(0.0, 1.0, 20))
+    fresh = runner.restart_fitness(state)
+    assert state.best_genome.fitness == 1.0 and fresh.best_genome is None
+    assert np.all(fresh.species.best_fitness == -np.inf) and np.all(fresh.species.last_improved == state.generation)
+    assert fresh.population is state.population and fresh.rng_state == state.rng_state
+    following, info = neat.tell(fresh, np.full(20, 0.1))  # a lower fitness scale is the new best
+    assert following.best_genome.fitness == 0.1 and info["stagnant_species"] == 0
