@@ -115,9 +115,10 @@ def test_connections_from_the_bias_node_are_not_split_when_configured():
     only_bias.conn_enabled[0, only_bias.conn_in[0] != 3] = False
     only_bias, _ = add_nodes(only_bias, np.ones(1, bool), c, np.random.default_rng(0), record, {})
     assert only_bias.hidden_count()[0] == 1
-    pop, _ = add_nodes(start(200, config())[0], np.ones(200, bool), config(), np.random.default_rng(0),
-                       start(1, config())[1], {})
-    assert np.any(pop.conn_valid & ~pop.conn_enabled & (pop.conn_in == 3))  # default: any connection
+    anywhere = config(node_add_split_bias=True)
+    pop, record = start(200, anywhere)
+    pop, _ = add_nodes(pop, np.ones(200, bool), anywhere, np.random.default_rng(0), record, {})
+    assert np.any(pop.conn_valid & ~pop.conn_enabled & (pop.conn_in == 3))  # any enabled connection
 
 
 def test_same_split_in_one_generation_gets_the_same_node_id_and_innovations():
