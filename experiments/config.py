@@ -31,9 +31,9 @@ import typing
 from typing import Any
 
 from jaxarm.params import INTEGRATORS
+from experiments import tasks
 from experiments.features import (
     AA_INPUT_BLOCKS, BLOCK_SIZES, DERIVED_BLOCKS, PAPER_AA_INPUTS, TARGET_FRAMES, TARGET_TRANSFORMS,
-    WORKING_AA_INPUTS,
 )
 from jaxneat.config import ConfigError as NEATConfigError
 from jaxneat.config import NEATConfig
@@ -297,8 +297,8 @@ class ExperimentConfig:
 
     experiment: str = option("reach", "experiment kind (reach; later table1, claims)")
     description: str = option("", "one-line description (shown by `list`)")
-    seed: int = option(0, "seed of the NEAT runs (the datasets and target sets have their own seeds); "
-                       "--seed sets it", low=0)
+    seed: int = option(0, "seed of the NEAT runs (each controller adds its own offset; the datasets and "
+                       "target sets have their own seeds); --seed sets it", low=0)
     arm: ArmConfig = option(ArmConfig(), "the arm model (jaxarm.default_params)")
     run: RunConfig = option(RunConfig(), "run orchestration")
 
@@ -371,8 +371,8 @@ class AngleActivationPaperSetConfig:
 class ClosedLoopReachSetConfig:
     """`experiments.datasets.closed_loop_reaches` (the reaches of a closed-loop fitness)."""
 
-    n_long: int = option(8, "reaches from the reference posture to random targets", low=0)
-    n_short: int = option(16, "short reaches from random postures (final approach and hold)", low=0)
+    n_long: int = option(6, "reaches from the reference posture to random targets", low=0)
+    n_short: int = option(10, "short reaches from random postures (final approach and hold)", low=0)
     range_fraction: float = option(0.7, "postures from the middle fraction of each joint's range", low=0.0,
                                    high=1.0, low_open=True)
     short_rotation_deg: float = option(8.0, "short reaches: target posture within +-this of the start, deg",
@@ -420,9 +420,10 @@ class StageConfig:
             raise ConfigError(f"{_join(path, 'hold_steps')}: must be <= steps ({self.steps}), got {self.hold_steps}")
 
 
-def _neat_defaults(pop_size):
-    return {"preset": "paper", "pop_size": pop_size, "activation_default": "tanh", "activation_options": ["tanh"],
-            "output_activation": "identity"}
+def _neat_table(pop_size: int, overrides: dict) -> dict:
+    """A controller's default `neat` table: the "paper" preset, a population size and overrides."""
+    return {"preset": "paper", "pop_size": pop_size,
+            **{k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()}}
 
 
 _NEAT_KEYS = {f.name for f in dataclasses.fields(NEATConfig)} - {"num_inputs", "num_outputs"} | {"preset"}
@@ -468,7 +469,7 @@ EXCITATION_SCALES = ("inertial", "calibrated", "unit")
 class AngleActivationFeaturesConfig:
     """`experiments.features.AngleActivationFeatures`."""
 
-    inputs: tuple[str, ...] = option(list(WORKING_AA_INPUTS), "input blocks, in order",
+    inputs: tuple[str, ...] = option(list(tasks.AA_INPUTS), "input blocks, in order",
                                      choices=AA_INPUT_BLOCKS + tuple(DERIVED_BLOCKS))
     excitation_scale: str = option("inertial", "per-muscle output scale: inertial (same joint acceleration for "
                                    "every muscle), calibrated (the paper's max), unit (1)",
@@ -497,32 +498,40 @@ class AngleActivationFeaturesConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PositionAngleControllerConfig:
-    features: PositionAngleFeaturesConfig = option(PositionAngleFeaturesConfig(), "input/output scaling")
-    neat: dict = option(_neat_defaults(100), "jaxneat.NEATConfig options (any key of the jaxneat section): the "
-                        "keys given override these, which override the preset (paper or neat-python); inputs and "
-                        "outputs come from the features")
-    stages: tuple[StageConfig, ...] = option([StageConfig("regression", 40)], "the training schedule")
+    enabled: bool = option(True, "train this controller (and evaluate the combinations that use it)")
+    features: PositionAngleFeaturesConfig = option(
+        PositionAngleFeaturesConfig(target_frames=tasks.PA_TARGET_FRAMES), "input/output scaling")
+    neat: dict = option(_neat_table(150, tasks.PA_NEAT_OVERRIDES), "jaxneat.NEATConfig options (any key of the "
+                        "jaxneat section): the keys given override these, which override the preset (paper or "
+                        "neat-python); inputs and outputs come from the features")
+    stages: tuple[StageConfig, ...] = option([StageConfig("regression", 100)], "the training schedule")
+
+    num_outputs = 3
 
     def check(self, path):
         self.neat_config(path)
+        if not self.stages:
+            raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
         for i, stage in enumerate(self.stages):
             if stage.fitness != "regression":
                 raise ConfigError(f"{_join(path, 'stages')}.{i}.fitness: the Position-Angle network trains on "
                                   f"its dataset only ('regression'), got {stage.fitness!r}")
-        if not self.stages:
-            raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
 
-    def neat_config(self, path="controllers.position_angle"):
-        return neat_config(self.neat, self.features.num_inputs, 3, _join(path, "neat"))
+    def neat_config(self, path):
+        return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))
 
 
 @dataclasses.dataclass(frozen=True)
 class AngleActivationControllerConfig:
-    enabled: bool = option(True, "train and evaluate this controller")
-    features: AngleActivationFeaturesConfig = option(AngleActivationFeaturesConfig(), "input/output scaling")
-    neat: dict = option(_neat_defaults(60), "jaxneat.NEATConfig options (as for position_angle)")
-    stages: tuple[StageConfig, ...] = option(
-        [StageConfig("regression", 25), StageConfig("closed_loop", 12)], "the training schedule")
+    enabled: bool = option(True, "train this controller (and evaluate the combinations that use it)")
+    features: AngleActivationFeaturesConfig = option(
+        AngleActivationFeaturesConfig(inputs=tasks.AA_INPUTS), "input/output scaling")
+    neat: dict = option(_neat_table(100, tasks.AA_NEAT_OVERRIDES), "jaxneat.NEATConfig options (as for "
+                        "position_angle)")
+    stages: tuple[StageConfig, ...] = option([StageConfig("closed_loop", 40, position_angle="dls")],
+                                             "the training schedule")
+
+    num_outputs = 9
 
     def check(self, path):
         self.neat_config(path)
@@ -530,31 +539,41 @@ class AngleActivationControllerConfig:
             raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
 
     def neat_config(self, path):
-        return neat_config(self.neat, self.features.num_inputs, 9, _join(path, "neat"))
+        return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))
 
 
+# The paper-faithful pair: the paper's inputs, the NEAT paper's settings, regression on the paper's sets.
+_PAPER_PA = PositionAngleControllerConfig(
+    enabled=False, features=PositionAngleFeaturesConfig(),
+    neat={"preset": "paper", "output_activation": "tanh"}, stages=(StageConfig("regression", 150),))
 _PAPER_AA = AngleActivationControllerConfig(
-    enabled=False,
-    features=AngleActivationFeaturesConfig(inputs=PAPER_AA_INPUTS, excitation_scale="calibrated"),
-    stages=(StageConfig("regression", 40),),
-)
+    enabled=False, features=AngleActivationFeaturesConfig(inputs=PAPER_AA_INPUTS, excitation_scale="calibrated"),
+    neat={"preset": "paper"}, stages=(StageConfig("regression", 150),))
 
 
 @dataclasses.dataclass(frozen=True)
 class ReachControllersConfig:
     position_angle: PositionAngleControllerConfig = option(
-        PositionAngleControllerConfig(), "Position-Angle network: theta + target -> dtheta (Fig. 6)")
+        PositionAngleControllerConfig(), "Position-Angle network (theta + target -> dtheta, Fig. 6), working "
+        "design: the target seen from the three links")
     angle_activation_working: AngleActivationControllerConfig = option(
-        AngleActivationControllerConfig(), "Angle-Activation network, working design: stabilising labels, then "
-        "closed-loop reaching")
+        AngleActivationControllerConfig(), "Angle-Activation network, working design: commanded fibre-length "
+        "change and fibre velocities, evolved on closed-loop reaching")
+    position_angle_paper: PositionAngleControllerConfig = option(
+        _PAPER_PA, "Position-Angle network, the paper's design: theta and the target relative to the hand")
     angle_activation_paper: AngleActivationControllerConfig = option(
         _PAPER_AA, "Angle-Activation network, the paper's design: l_CE, v_CE, dtheta (21 inputs) on the grid set "
         "(Fig. 7)")
 
 
-PA_SOURCES = ("dls", "neat_pa")
-AA_SOURCES = ("classical", "neat_aa_working", "neat_aa_paper")
-_AA_CONTROLLER = {"neat_aa_working": "angle_activation_working", "neat_aa_paper": "angle_activation_paper"}
+# Combination parts: the controller each one needs (None: an analytic stage, always there).
+PA_SOURCES = {"dls": None, "neat_pa": "position_angle", "neat_pa_paper": "position_angle_paper"}
+AA_SOURCES = {"classical": None, "neat_aa_working": "angle_activation_working",
+              "neat_aa_paper": "angle_activation_paper"}
+SOURCE_CONTROLLERS = {**PA_SOURCES, **AA_SOURCES}
+# Training order (the closed-loop stages may use the evolved Position-Angle network) and NEAT seed offsets.
+CONTROLLERS = {"position_angle": 0, "angle_activation_working": 1, "position_angle_paper": 3,
+               "angle_activation_paper": 2}
 
 
 def combination_parts(name: str) -> tuple[str, str]:
@@ -587,8 +606,8 @@ class EvaluationConfig:
     tolerance_m: float = option(0.01, "success tolerance, m", low=0.0, low_open=True)
     combinations: tuple[str, ...] = option(
         ["reference", "neat_pa+classical", "neat_pa+neat_aa_working", "dls+neat_aa_working"],
-        "controller combinations: reference (DLS + classical) or PA+AA, PA in {dls, neat_pa}, AA in "
-        "{classical, neat_aa_working, neat_aa_paper}")
+        "controller combinations: reference (DLS + classical) or PA+AA, PA in {dls, neat_pa, neat_pa_paper}, AA "
+        "in {classical, neat_aa_working, neat_aa_paper}")
 
     def check(self, path):
         if self.hold_steps > self.steps:
@@ -619,16 +638,21 @@ class ReachConfig(ExperimentConfig):
 
     def check(self, path):
         for i, name in enumerate(self.evaluation.combinations):
-            _, aa = combination_parts(name)
-            controller = _AA_CONTROLLER.get(aa)
-            if controller and not getattr(self.controllers, controller).enabled:
-                raise ConfigError(f"evaluation.combinations.{i}: {name!r} needs controllers.{controller}.enabled "
-                                  "= true")
+            for part in combination_parts(name):
+                controller = SOURCE_CONTROLLERS[part]
+                if controller and not getattr(self.controllers, controller).enabled:
+                    raise ConfigError(f"evaluation.combinations.{i}: {name!r} needs controllers.{controller}.enabled "
+                                      "= true")
+        for name, controller in self.trained_controllers().items():
+            for i, stage in enumerate(controller.stages):
+                if stage.fitness == "closed_loop" and stage.position_angle == "neat" and \
+                        not self.controllers.position_angle.enabled:
+                    raise ConfigError(f"controllers.{name}.stages.{i}.position_angle: 'neat' needs "
+                                      "controllers.position_angle.enabled = true")
 
-    def angle_activation_controllers(self) -> dict:
-        """{name: AngleActivationControllerConfig} of the enabled Angle-Activation controllers."""
-        return {name: c for name in _AA_CONTROLLER.values()
-                if (c := getattr(self.controllers, name)).enabled}
+    def trained_controllers(self) -> dict:
+        """{name: controller config} of the enabled controllers, in training order."""
+        return {name: c for name in CONTROLLERS if (c := getattr(self.controllers, name)).enabled}
 
 
 # ---------------------------------------------------------------------------------------------------------

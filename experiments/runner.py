@@ -280,9 +280,10 @@ def _history_row(entry: dict) -> dict:
 
 _BUILDERS = {"position_angle": "position_angle_paper", "angle_activation_working": "angle_activation_working",
              "angle_activation_paper": "angle_activation_paper", "closed_loop_reaches": "closed_loop_reaches"}
-_SOURCES = {"neat_pa": "position_angle", "neat_aa_working": "angle_activation_working",
-            "neat_aa_paper": "angle_activation_paper"}
-FIGURE_VARIANTS = (("neat_pa+neat_aa_working", "working design"), ("neat_pa+neat_aa_paper", "paper design"))
+# the training set of each controller's regression stages
+_REGRESSION_SET = {"position_angle": "position_angle", "position_angle_paper": "position_angle",
+                   "angle_activation_working": "angle_activation_working",
+                   "angle_activation_paper": "angle_activation_paper"}
 
 
 def arm_params(config):
@@ -294,18 +295,15 @@ def arm_params(config):
 
 def controllers(config) -> list[tuple[str, object, int]]:
     """(name, controller config, NEAT seed) of every controller the run trains, in training order."""
-    out = [("position_angle", config.controllers.position_angle, config.seed)]
-    for offset, (name, controller) in enumerate(config.angle_activation_controllers().items(), start=1):
-        out.append((name, controller, config.seed + offset))
-    return out
+    return [(name, c, config.seed + config_schema.CONTROLLERS[name]) for name, c in config.trained_controllers().items()]
 
 
 def needed_datasets(config) -> list[str]:
-    """The training sets the stages use: each controller's own (regression), the closed-loop reaches."""
+    """The training sets the stages use: each controller's regression set, the closed-loop reaches."""
     names = []
     for name, controller, _ in controllers(config):
         for stage in controller.stages:
-            needed = name if stage.fitness == "regression" else "closed_loop_reaches"
+            needed = _REGRESSION_SET[name] if stage.fitness == "regression" else "closed_loop_reaches"
             if needed not in names:
                 names.append(needed)
     return names
@@ -326,11 +324,10 @@ def make_features(name: str, config, p):
     """The input/output scaling of controller `name` (`experiments.features`) for the arm `p`."""
     from experiments import datasets, features
 
-    if name == "position_angle":
-        f = config.controllers.position_angle.features
+    f = getattr(config.controllers, name).features
+    if isinstance(f, config_schema.PositionAngleFeaturesConfig):
         return features.PositionAngleFeatures.for_arm(p, f.max_step_deg, f.target_scale_m, f.target_transform,
                                                       f.target_frames)
-    f = getattr(config.controllers, name).features
     if f.excitation_scale == "inertial":
         scale = features.inertial_excitation_scale(p, f.inertial_acceleration_rad_s2)
     elif f.excitation_scale == "calibrated":
@@ -380,7 +377,7 @@ def policy(folder, config, p, source: str):
         return reference.dls_policy(p, math.radians(d.max_step_deg), d.damping_m)
     if source == "classical":
         return reference.classical_policy(p)
-    name = _SOURCES[source]
+    name = config_schema.SOURCE_CONTROLLERS[source]
     genome_path, features_path = controller_files(folder, name)
     if not genome_path.exists() or not features_path.exists():
         raise RunError(f"{source}: the run in {folder} has no trained {name} controller ({genome_path})")
@@ -400,7 +397,7 @@ def make_task(rf: RunFolder, config, p, name: str, features, stage):
     from experiments import tasks
 
     if stage.fitness == "regression":
-        return tasks.RegressionTask(_dataset(rf, name), features, chunk_size=stage.chunk_size, p=p)
+        return tasks.RegressionTask(_dataset(rf, _REGRESSION_SET[name]), features, chunk_size=stage.chunk_size, p=p)
     position_angle = policy(rf.path, config, p, "dls" if stage.position_angle == "dls" else "neat_pa")
     return tasks.ClosedLoopTask.from_dataset(p, position_angle, features, _dataset(rf, "closed_loop_reaches"),
                                              steps=stage.steps, epsilon_m=stage.epsilon_m,
@@ -551,16 +548,17 @@ def draw_figures(rf: RunFolder, config, p) -> dict:
 
     out = rf.path / "figures"
     paths = []
-    variants = [(c, label) for c, label in FIGURE_VARIANTS if c in config.evaluation.combinations]
+    variants = [c for c in config.evaluation.combinations
+                if all(config_schema.SOURCE_CONTROLLERS[part] for part in config_schema.combination_parts(c))]
     if variants:
         tracks = []
-        for combination, label in variants:
+        for combination in variants:
             with np.load(rf.path / "evaluation" / f"{combination}.npz") as saved:
-                tracks.append((label, saved["figure_theta"], saved["figure_activation"]))
+                tracks.append((combination, saved["figure_theta"], saved["figure_activation"]))
         paths += figures.reach_sequence(p, tracks, figure_target(p, config), config.figures.partial_steps, out)
     else:
-        rf.say(f"[figures] Figs. 8-10 need {' or '.join(c for c, _ in FIGURE_VARIANTS)} in evaluation.combinations: "
-               "skipped")
+        rf.say("[figures] Figs. 8-10 show the combinations of two evolved networks; evaluation.combinations has "
+               "none: skipped")
     trained = [name for name, _, _ in controllers(config)]
     histories = {name: read_json(rf.path / "controllers" / f"{name}.history.json") for name in trained}
     paths.append(figures.fitness_curves(histories, out / "fitness_curves.png"))

@@ -11,8 +11,9 @@ import tomllib
 import pytest
 
 from experiments import config as schema
-from experiments import datasets
+from experiments import datasets, tasks
 from experiments.config import ConfigError
+from jaxneat import NEATConfig
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "experiments" / "configs"
@@ -32,12 +33,17 @@ def test_an_empty_config_is_the_defaults_and_they_validate():
     config = parse("")
     assert config == schema.ReachConfig()
     assert config.experiment == "reach"
-    neat = config.controllers.position_angle.neat_config()
-    assert (neat.num_inputs, neat.num_outputs, neat.pop_size) == (5, 3, 100)
-    assert neat.output_activation == "identity" and neat.activation_default == "tanh"
+    neat = config.controllers.position_angle.neat_config("p")
+    assert (neat.num_inputs, neat.num_outputs) == (9, 3)  # theta + the target seen from three links
+    for controller, overrides in ((config.controllers.position_angle, tasks.PA_NEAT_OVERRIDES),
+                                  (config.controllers.angle_activation_working, tasks.AA_NEAT_OVERRIDES)):
+        neat = controller.neat_config("p")
+        assert all(getattr(neat, k) == v for k, v in overrides.items())  # the recommended settings
+    assert list(config.trained_controllers()) == ["position_angle", "angle_activation_working"]
     paper = config.controllers.angle_activation_paper
     assert not paper.enabled and paper.features.inputs == ("fiber_length", "fiber_velocity", "dtheta")
     assert paper.neat_config("p").num_inputs == 21
+    assert paper.neat_config("p") == NEATConfig.preset("paper", num_inputs=21, num_outputs=9)
 
 
 def test_unknown_keys_are_named_by_their_dotted_path_with_a_suggestion():
@@ -96,6 +102,13 @@ def test_constraints_between_keys():
         "controllers.position_angle.stages: needs at least one stage")
     assert error_of('[evaluation]\ncombinations = ["neat_pa+neat_aa_paper"]') == (
         "evaluation.combinations.0: 'neat_pa+neat_aa_paper' needs controllers.angle_activation_paper.enabled = true")
+    assert error_of('[evaluation]\ncombinations = ["reference", "neat_pa_paper+classical"]') == (
+        "evaluation.combinations.1: 'neat_pa_paper+classical' needs controllers.position_angle_paper.enabled = true")
+    message = error_of('[controllers.position_angle]\nenabled = false\n[evaluation]\ncombinations = ["reference", '
+                       '"dls+neat_aa_working"]\n[[controllers.angle_activation_working.stages]]\nfitness = '
+                       '"closed_loop"')
+    assert message == ("controllers.angle_activation_working.stages.0.position_angle: 'neat' needs "
+                       "controllers.position_angle.enabled = true")
     assert error_of('[evaluation]\ncombinations = ["neat_pa+mlp"]').startswith(
         "evaluation.combinations.0: 'neat_pa+mlp': expected 'reference' or PA+AA")
     assert error_of('[evaluation]\ncombinations = ["reference", "reference"]').startswith(
@@ -109,7 +122,9 @@ def test_a_partial_table_keeps_the_defaults_of_its_parent():
     config = parse("[controllers.angle_activation_paper]\nenabled = true\nneat = { pop_size = 30 }")
     paper = config.controllers.angle_activation_paper
     assert paper.enabled and paper.features == schema._PAPER_AA.features and paper.stages == schema._PAPER_AA.stages
-    assert paper.neat["pop_size"] == 30 and paper.neat["output_activation"] == "identity"  # merged with defaults
+    assert paper.neat == {"preset": "paper", "pop_size": 30}
+    working = parse("[controllers.position_angle]\nneat = { pop_size = 30 }").controllers.position_angle
+    assert working.neat == {**schema.PositionAngleControllerConfig().neat, "pop_size": 30}  # merged with defaults
     stage = parse("[[controllers.position_angle.stages]]\ngenerations = 7").controllers.position_angle.stages
     assert stage == (schema.StageConfig(generations=7),)
 
@@ -171,10 +186,13 @@ def test_paper_config_trains_the_faithful_design_side_by_side():
     paper = parse((CONFIGS / "paper.toml").read_text())
     faithful = paper.controllers.angle_activation_paper
     assert faithful.enabled and faithful.features.inputs == ("fiber_length", "fiber_velocity", "dtheta")
-    assert paper.controllers.angle_activation_working.enabled
+    assert paper.controllers.position_angle_paper.features.target_frames == ("base",)
+    assert list(paper.trained_controllers()) == ["position_angle", "angle_activation_working", "position_angle_paper",
+                                                 "angle_activation_paper"]
     assert (paper.datasets.position_angle.n_targets, paper.datasets.position_angle.steps) == (31, 200)
     assert paper.datasets.angle_activation_paper.levels == (0.0, 0.5, 1.0)
-    assert {"neat_pa+neat_aa_paper", "neat_pa+neat_aa_working", "reference"} <= set(paper.evaluation.combinations)
+    assert {"neat_pa_paper+neat_aa_paper", "neat_pa+neat_aa_working", "neat_pa+classical", "reference"} <= set(
+        paper.evaluation.combinations)
 
 
 def test_dataset_sections_are_keyword_parameters_of_their_builders():
