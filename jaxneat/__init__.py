@@ -1,9 +1,9 @@
 """jaxneat: NEAT (Stanley & Miikkulainen 2002) with padded genome arrays and whole-population JAX evaluation.
 
->>> neat = NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=1))
->>> state = neat.init(seed=0)
->>> nets = neat.networks(state)               # device arrays of every genome
->>> state, info = neat.tell(state, fitness)   # fitness: (P,) array, maximised
+    neat = NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=1))
+    state = neat.init(seed=0)
+    nets = neat.networks(state)               # device arrays of every genome
+    state, info = neat.tell(state, fitness)   # fitness: (P,) array, maximised
 """
 
 from jaxneat.activations import ACTIVATION_NAMES, activation_index

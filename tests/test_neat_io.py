@@ -1,5 +1,6 @@
 """Genome JSON round trip and drawing."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -12,7 +13,7 @@ from test_neat_crossover import A, B
 
 def test_genome_json_round_trip(tmp_path):
     path = tmp_path / "genome.json"
-    genome = type(A)(**{**A.__dict__, "fitness": 3.25})
+    genome = dataclasses.replace(A, fitness=3.25)
     save_genome(path, genome)
     data = json.loads(path.read_text())
     assert data["format"] == "jaxneat-genome" and data["version"] == 1 and "activation(" in data["node_semantics"]

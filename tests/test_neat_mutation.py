@@ -64,6 +64,24 @@ def test_invariants_after_thousands_of_random_mutations():
     assert np.all(np.diff(record.split_innovations) > 0)
 
 
+def test_activation_mutation_keeps_a_fixed_output_activation():
+    from jaxneat.activations import activation_index
+    from jaxneat.neat import NEAT
+
+    c = config(activation_default="tanh", activation_options=("tanh", "relu", "sin"), activation_mutate_rate=0.5,
+               output_activation="identity", node_add_prob=0.5, pop_size=40)
+    neat = NEAT(c)
+    state = neat.init(0)
+    for _ in range(10):
+        state, _ = neat.tell(state, np.random.default_rng(0).random(40))
+    pop = state.population
+    outputs = pop.node_valid & (pop.node_kind == 3)
+    hidden = pop.node_valid & (pop.node_kind == NODE_HIDDEN)
+    assert np.all(pop.node_activation[outputs] == activation_index("identity"))
+    used = set(pop.node_activation[hidden].tolist())
+    assert used == {activation_index(a) for a in ("tanh", "relu", "sin")}
+
+
 def test_innovation_record_reuses_numbers():
     c = config()  # ids: inputs 0-2, bias 3, outputs 4-5; initial pairs (0..3) x (4, 5) -> innovations 0..7
     _, record = start(1, c)

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from jaxneat import (
-    NEAT, CompleteExtinctionError, NEATConfig, StdOutReporter, compile_networks, concatenate, forward_population,
-    load_checkpoint, replace_parameters, save_checkpoint, validate,
+    NEAT, Checkpointer, CompleteExtinctionError, NEATConfig, Population, StdOutReporter, compile_networks,
+    concatenate, forward_population, load_checkpoint, load_genome, replace_parameters, save_checkpoint,
+    save_genome, validate,
 )
 
 XOR_X = jnp.array([[0, 0], [0, 1], [1, 0], [1, 1]], jnp.float32)
@@ -168,15 +169,22 @@ def test_replace_parameters_changes_only_chosen_genomes():
         replace_parameters(state, [0], node_bias=np.full((1, pop.node_capacity), np.nan))
 
 
-def test_run_api_reporter_and_threshold(capsys):
+def test_run_api_reporter_and_threshold(capsys, tmp_path):
     neat = NEAT(PAPER)
-    result = neat.run(paper_fitness, 3, seed=1)
+    result = neat.run(paper_fitness, 3, seed=1, reporters=[StdOutReporter(), Checkpointer(tmp_path / "c.npz", 2)])
     lines = capsys.readouterr().out.splitlines()
     assert [line.split("|")[0].strip() for line in lines[:3]] == ["gen    0", "gen    1", "gen    2"]
     assert "eval" in lines[0] and "repro" in lines[0] and lines[3].startswith("best genome:")
     assert len(result.history) == 3 and result.state.generation == 3 and not result.solved
     assert result.best.fitness == max(info["best_fitness"] for info in result.history)
     assert all(info["eval_seconds"] > 0 for info in result.history)
+    assert_same_state(load_checkpoint(tmp_path / "c.npz"), result.state)  # the Checkpointer's last save
+    # The best genome, through JSON, evaluates to its recorded fitness.
+    save_genome(tmp_path / "best.json", result.best)
+    best = load_genome(tmp_path / "best.json")
+    assert best == result.best
+    assert paper_fitness(compile_networks(Population.from_genomes([best])))[0] == pytest.approx(best.fitness,
+                                                                                             rel=1e-5)
     quiet = neat.run(paper_fitness, 3, fitness_threshold=0.0, reporters=[], seed=1)
     assert capsys.readouterr().out == "" and quiet.solved and len(quiet.history) == 1
     with pytest.raises(ValueError, match="best: no generation"):
