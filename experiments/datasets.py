@@ -35,7 +35,12 @@ The network scaling is applied later, by `experiments.features`.
   trained on the same set; outputs the teacher's nine excitations.
 - `closed_loop_reaches`: the start states and targets of the reaches a closed-loop fitness
   (`experiments.tasks.ClosedLoopTask`) drives the arm through: the working design's Angle-Activation
-  "training set" when it is evolved on closed-loop reaching rather than on labels.
+  "training set" when it is evolved on closed-loop reaching rather than on labels. This is the
+  recommended design for NEAT (`experiments.tasks`): evolution does not fit the BC labels of
+  `angle_activation_working` closely enough for accurate reaching (an Adam-trained 16 x 16 MLP needs a
+  normalised RMS error of about 0.1 for 97 % held; a single 16-unit tanh layer reaches 0.37 and 38 %), while a
+  closed-loop fitness rewards exactly the stabilising behaviour. The BC set stays the teacher's labels
+  for gradient-trained controllers (MLPs) and for label-based NEAT runs.
 - `position_activation` (Table I): n_targets targets spread over the reach space; inputs the target (x, y)
   in m; outputs the nine activations that hold the hand there: the static optimisation of the reference
   controller at the posture that reaches the target, at rest (desired torque zero, so the activations

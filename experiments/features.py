@@ -250,6 +250,29 @@ class AngleActivationFeatures:
                 np.asarray(dataset.targets / np.asarray(self.excitation_scale, np.float32), np.float32))
 
 
+def to_dict(features) -> dict:
+    """A JSON-serialisable dict of a `PositionAngleFeatures` or `AngleActivationFeatures` (with its "kind")."""
+    kinds = {PositionAngleFeatures: "position_angle", AngleActivationFeatures: "angle_activation"}
+    if type(features) not in kinds:
+        raise TypeError(f"expected PositionAngleFeatures or AngleActivationFeatures, got {type(features).__name__}")
+    values = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(features).items()}
+    return {"kind": kinds[type(features)], **values}
+
+
+def from_dict(values: dict):
+    """The features written by `to_dict`."""
+    values = dict(values)
+    kind = values.pop("kind", None)
+    cls = {"position_angle": PositionAngleFeatures, "angle_activation": AngleActivationFeatures}.get(kind)
+    if cls is None:
+        raise ValueError(f"features kind must be 'position_angle' or 'angle_activation', got {kind!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown {kind} features key {unknown[0]!r}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
 def inertial_excitation_scale(p, acceleration_rad_s2=20.0):
     """Per-muscle excitation scale (9,): the activation at which the muscle alone, at the reference posture
     and at rest, gives the joint it accelerates most an angular acceleration of acceleration_rad_s2

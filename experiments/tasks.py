@@ -16,6 +16,26 @@ call, and reports its components per genome.
   so a controller that holds every hand 1 mm from its target scores 1 / 1.1 = 0.91, one that holds it
   at 1 cm 0.5. A diverged (non-finite) reach costs cap_m / tolerance_m and is counted.
   Components: mean_final_error_m, held_fraction (below tolerance over the last H steps), nonfinite.
+
+Recommended settings (what makes NEAT reach the goals; `experiments/studies/neat_reach.py` runs them and its
+docstring has the measured numbers):
+
+- Position-Angle: `datasets.position_angle_paper` (31 targets x 200 steps, noise 1 deg, clean DLS labels),
+  `pa_features` (theta and the target offset seen from the three links: the Jacobian-transpose step is linear
+  in these, so NEAT's minimal genome already steers; saturating at 5 cm), `pa_neat_config` (the "paper"
+  preset with `PA_NEAT_OVERRIDES`: tanh hidden nodes, clamped outputs, per-gene weight mutation 0.2 of power
+  0.2 instead of 0.9 of 0.5, more structural mutation, 8 species), `RegressionTask`. Population 150;
+  100 generations (quick, ~30 s) or 300 (paper).
+- Angle-Activation, working design: `ClosedLoopTask.from_dataset` on `datasets.closed_loop_reaches`
+  (long reaches from the reference posture plus short ones from moving states, 30 steps, hold over the
+  last 10), DLS Position-Angle stage in the loop; `aa_features` (commanded fibre-length change and fibre
+  velocities: the command and the state in muscle coordinates, where a muscle-space PD law is linear;
+  excitations = relu outputs x `features.inertial_excitation_scale`); `aa_neat_config` (`AA_NEAT_OVERRIDES`:
+  small initial weights, per-gene mutation 0.2 of 0.2, slow structural growth, preset capacities).
+  Quick: population 100, 40 generations, 6 + 10 reaches; paper: 150, 150 generations, 8 + 16 reaches.
+  Adding the current activation as an input (27 inputs) learned more slowly in the same budget.
+- Paper-faithful: the "paper" preset unchanged (tanh outputs for the Position-Angle net's +-5 deg),
+  the paper's inputs, `RegressionTask` on `datasets.position_angle_paper` / `angle_activation_paper`.
 """
 
 from __future__ import annotations
@@ -27,8 +47,57 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
+from experiments import features as _features
 from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_population
+from jaxneat.config import NEATConfig
 from jaxneat.network import population_loss
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Recommended settings (experiments/studies/neat_reach.py measures them; the numbers are in its output)
+# ---------------------------------------------------------------------------------------------------------
+
+# Position-Angle: the paper's set, the target offset seen from the three links (the Jacobian-transpose step is
+# linear in it, so NEAT's minimal genome already steers well), tanh hidden nodes, clamped outputs x 5 deg.
+PA_TARGET_FRAMES = ("upper_arm", "forearm", "hand")
+PA_NEAT_OVERRIDES = dict(
+    activation_default="tanh", activation_options=("tanh",), output_activation="clamped",
+    weight_init_stdev=0.5, weight_mutate_rate=0.2, weight_mutate_power=0.2, weight_replace_rate=0.02,
+    node_add_prob=0.1, conn_add_prob=0.2, target_num_species=8,
+)
+# Angle-Activation (working design): the command and the state in muscle coordinates (commanded fibre-length
+# change, fibre velocities), relu outputs x the inertial excitation scale, small initial weights (the
+# excitations a feedback law needs are small), closed-loop fitness.
+AA_INPUTS = ("fiber_length_change", "fiber_velocity")
+AA_NEAT_OVERRIDES = dict(
+    activation_default="tanh", activation_options=("tanh",), output_activation="relu",
+    weight_init_stdev=0.1, weight_mutate_rate=0.2, weight_mutate_power=0.2, weight_replace_rate=0.02,
+    node_add_prob=0.05, conn_add_prob=0.1, target_num_species=8,
+    initial_node_capacity=64, initial_conn_capacity=512,
+)
+
+
+def pa_features(p, target_frames=PA_TARGET_FRAMES, **kwargs):
+    """The recommended Position-Angle scaling (`features.PositionAngleFeatures.for_arm`)."""
+    return _features.PositionAngleFeatures.for_arm(p, target_frames=target_frames, **kwargs)
+
+
+def aa_features(p, inputs=AA_INPUTS, **kwargs):
+    """The recommended Angle-Activation scaling: `inputs`, excitations x `features.inertial_excitation_scale`."""
+    kwargs.setdefault("excitation_scale", _features.inertial_excitation_scale(p))
+    return _features.AngleActivationFeatures.for_arm(p, inputs=inputs, **kwargs)
+
+
+def pa_neat_config(features, **overrides) -> NEATConfig:
+    """NEATConfig: the "paper" preset with `PA_NEAT_OVERRIDES`, then `overrides` (e.g. pop_size)."""
+    return NEATConfig.preset("paper", num_inputs=features.num_inputs, num_outputs=features.num_outputs,
+                             **{**PA_NEAT_OVERRIDES, **overrides})
+
+
+def aa_neat_config(features, **overrides) -> NEATConfig:
+    """NEATConfig: the "paper" preset with `AA_NEAT_OVERRIDES`, then `overrides` (e.g. pop_size)."""
+    return NEATConfig.preset("paper", num_inputs=features.num_inputs, num_outputs=features.num_outputs,
+                             **{**AA_NEAT_OVERRIDES, **overrides})
 
 
 class FitnessResult(NamedTuple):

@@ -163,3 +163,17 @@ def test_angle_activation_inputs_and_inertial_scale():
         torque = np.asarray(jaxarm.joint_torques(P, state))
         inertia = np.diag(np.asarray(jaxarm.mass_matrix(P, theta)))
         assert np.max(np.abs(torque) / inertia) == pytest.approx(20.0, rel=1e-3)
+
+
+def test_features_round_trip_through_json():
+    import json
+
+    from experiments import features
+
+    for f in (features.PositionAngleFeatures.for_arm(P, target_frames=("hand", "base")),
+              features.AngleActivationFeatures.for_arm(P, inputs=features.PAPER_AA_INPUTS,
+                                                       excitation_scale=np.linspace(0.1, 0.5, 9))):
+        again = features.from_dict(json.loads(json.dumps(features.to_dict(f))))
+        assert again == f and hash(again) == hash(f)
+    with pytest.raises(ValueError, match="kind"):
+        features.from_dict({"kind": "mlp"})
