@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 
 import jaxarm
+from experiments.features import AngleActivationFeatures, PositionAngleFeatures
 from jaxneat.network import forward
 
 DEFAULT_EPSILON_M = 0.002  # MSAP stop radius (the issue's default): no rotation is commanded inside it
@@ -225,8 +226,6 @@ def network_policy(net, features, p) -> Policy:
     """A NEAT network (`jaxneat.network.Networks` of one genome, or of P genomes for
     `run_reaches_population`) as a policy stage, with the input/output scaling `features`
     (`experiments.features.PositionAngleFeatures` or `AngleActivationFeatures`) for the arm `p`."""
-    from experiments.features import AngleActivationFeatures, PositionAngleFeatures
-
     if isinstance(features, PositionAngleFeatures):
         apply = _network_position_angle
     elif isinstance(features, AngleActivationFeatures):

@@ -37,6 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import jaxarm
+
 BLOCK_SIZES = {
     "theta": 3, "omega": 3, "activation": 9, "previous_excitation": 9, "fiber_length": 9,
     "fiber_velocity": 9, "dtheta": 3, "target_rel": 2, "hand": 2, "target": 2, "excitation": 9,
@@ -279,10 +281,9 @@ def inertial_excitation_scale(p, acceleration_rad_s2=20.0):
     (default 20 rad/s^2, about Kp x 5 deg of the reference controller), from its moment arm r_ij, its
     active force F_max f_L and the joint's inertia M_jj (ignoring the coupling between joints).
 
-    Unlike the paper's calibrated "max" (5 deg in one step from rest, dominated by the activation lag for
-    the light wrist), this puts the excitations a feedback law needs on one scale for all nine muscles."""
-    import jaxarm
-
+    Compared with the paper's calibrated "max" (5 deg in one step from rest), which is 1.4-6 times larger
+    and most inflated for the light wrist muscles, this puts the excitations a feedback law needs on one
+    scale for all nine muscles."""
     theta = p.reference_posture_rad
     arms = np.abs(np.asarray(jaxarm.moment_arms(p, theta), np.float64))
     gain = np.asarray(jaxarm.active_force_gain(p, theta, jnp.zeros(3, p.dtype)), np.float64)
@@ -293,7 +294,6 @@ def inertial_excitation_scale(p, acceleration_rad_s2=20.0):
 
 def fiber_length_change(p, theta, dtheta):
     """l(theta + dtheta) - l(theta) (..., 9) in l_opt: the commanded rotation in muscle coordinates."""
-    import jaxarm
 
     def one(q, dq):
         zero = jnp.zeros(3, p.dtype)
@@ -307,7 +307,5 @@ def fiber_length_change(p, theta, dtheta):
 
 def _reference_fiber_length(p):
     """l_M / l_opt of the muscles at the reference posture (the same for all: the arm's operating point)."""
-    import jaxarm
-
     lengths, _ = jaxarm.fiber_state(p, p.reference_posture_rad, jnp.zeros(3, p.dtype))
     return float(np.mean(np.asarray(lengths)))

@@ -17,6 +17,26 @@ NEAT AA (G2); the paper-faithful pair. Prints one line per controller and writes
 Run: ``python -m experiments.studies.neat_reach --budget quick`` (or ``paper``, ``--paper``, ``--seed N``).
 Budgets (generations x population): quick: PA 100 x 150, AA 40 x 100 on 16 reaches; paper: PA 300 x 150,
 AA 150 x 150 on 24 reaches; the paper-faithful runs use 150 generations of 150 (the paper's Table I budget).
+
+Measured (seed 0, float32, 2 CPU cores shared with other jobs, load 2-6; 60 held-out targets from rest at the
+reference posture, 60 steps; "held" = below 1 cm over the last 10 steps; epsilon 2 mm unless noted):
+
+| controller | held | median | p95 | last step | ever < 1 cm | median min error | epsilon 0 held / median | 4 other starts held |
+|---|---|---|---|---|---|---|---|---|
+| classical reference | 100 % | 0.90 mm | 1.6 mm | 100 % | 100 % | 0.56 mm | 100 % / 0.01 mm | 98-100 % |
+| G1 paper budget: NEAT PA + classical AA | 100 % | 0.97 mm | 1.8 mm | 100 % | 100 % | 0.61 mm | 100 % / 0.56 mm | 98-100 % |
+| G1 quick budget | 100 % | 1.33 mm | 2.0 mm | 100 % | 100 % | 1.04 mm | 100 % / 1.28 mm | 95-100 % |
+| G2 paper budget: NEAT PA + NEAT AA | 93.3 % | 4.30 mm | 9.8 mm | 95.0 % | 100 % | 1.50 mm | 91.7 % / 4.29 mm | 88-93 % |
+| same AA with the DLS PA stage | 93.3 % | 3.80 mm | 10.2 mm | 93.3 % | 100 % | 1.22 mm | 91.7 % / 3.48 mm | 82-95 % |
+| G2 quick budget | 71.7 % | 4.02 mm | 34 mm | 73.3 % | 91.7 % | 1.35 mm | 73.3 % / 4.06 mm | 38-75 % |
+| paper-faithful PA + AA (grid) | 0 % | 99.7 mm | 375 mm | 0 % | 33.3 % | 15.7 mm | 0 % / 99.7 mm | 0 % |
+| DLS PA + paper-faithful AA | 0 % | 58.2 mm | 174 mm | 5.0 % | 60.0 % | 7.7 mm | 0 % / 58.2 mm | 0 % |
+
+Best fitness / hidden nodes / enabled connections / training time: paper budget PA 0.802 / 10 / 54 / 73 s, AA
+0.701 / 5 / 173 / 907 s, paper-faithful PA 0.576 / 0 / 5 / 23 s, paper-faithful AA 0.442 / 5 / 193 / 48 s;
+quick budget PA 0.774 / 6 / 41 / 30 s, AA 0.728 / 0 / 168 / 100 s. Wall time: quick 195 s, paper (with
+--paper) 1209 s. Single runs: an AA run with the paper budget's settings but 120 generations (and other
+compiled shapes, so a different evolution) gave 95 % held, 2.7 mm with the DLS stage.
 """
 
 from __future__ import annotations
