@@ -29,6 +29,8 @@ import dataclasses
 
 import numpy as np
 
+from jaxneat.graph import has_cycle, node_slots
+
 NODE_INPUT, NODE_BIAS, NODE_HIDDEN, NODE_OUTPUT = 0, 1, 2, 3
 
 NODE_FIELDS = ("node_id", "node_kind", "node_activation", "node_bias", "node_response", "node_valid")
@@ -233,8 +235,6 @@ def minimal_population(size: int, num_inputs: int, num_outputs: int, bias_node: 
 
 def validate(pop: Population) -> None:
     """Raise ``ValueError`` naming the genome if any layout convention or invariant is violated."""
-    from jaxneat.graph import has_cycle, node_slots
-
     def fail(mask, what):
         bad = np.flatnonzero(mask)
         if bad.size:

@@ -10,7 +10,9 @@ import tempfile
 import numpy as np
 
 from jaxneat.activations import ACTIVATION_NAMES, activation_index
-from jaxneat.genome import FIELD_DTYPES, NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome
+from jaxneat.genome import (
+    FIELD_DTYPES, NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome, Population, validate,
+)
 
 FORMAT = "jaxneat-genome"
 VERSION = 1
@@ -67,8 +69,6 @@ def genome_from_dict(data: dict) -> Genome:
         conn_innovation=column(conns, "innovation", "conn_innovation"),
         fitness=data.get("fitness"),
     )
-    from jaxneat.genome import Population, validate
-
     validate(Population.from_genomes([genome]))
     return genome
 

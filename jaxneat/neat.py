@@ -22,7 +22,7 @@ import numpy as np
 from jaxneat import stagnation
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
-from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, minimal_population, next_pow2
+from jaxneat.genome import NODE_OUTPUT, Genome, Population, minimal_population, next_pow2
 from jaxneat.innovation import InnovationRecord
 from jaxneat.mutation import sample_initial
 from jaxneat.network import compile_networks
@@ -126,7 +126,7 @@ class NEAT:
         """
         start = time.perf_counter()
         c = self.config
-        if state.config != c:
+        if state.config is not c and state.config != c:
             raise ValueError("state: this state was created with a different config")
         pop = state.population
         fitness = Fitness.clean(check_fitness(fitness, pop.size))
@@ -203,7 +203,7 @@ class NEAT:
         Stops early once the best fitness of a generation reaches ``fitness_threshold``. ``reporters``
         default to one ``StdOutReporter``; pass ``[]`` for silence.
         """
-        from jaxneat.report import StdOutReporter
+        from jaxneat.report import StdOutReporter  # report -> checkpoint -> neat: imported on use
 
         state = self.init(seed) if state is None else state
         reporters = [StdOutReporter()] if reporters is None else list(reporters)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import sys
 
+from jaxneat.checkpoint import save_checkpoint
+
 
 class Reporter:
     """Base class: override any of the hooks."""
@@ -78,11 +80,7 @@ class Checkpointer(Reporter):
 
     def generation(self, neat, state, info: dict) -> None:
         if state.generation % self.every == 0:
-            from jaxneat.checkpoint import save_checkpoint
-
             save_checkpoint(self.path, state)
 
     def end(self, neat, result) -> None:
-        from jaxneat.checkpoint import save_checkpoint
-
         save_checkpoint(self.path, result.state)

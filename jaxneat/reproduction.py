@@ -119,6 +119,5 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
     mutated = np.ones(nxt.size, bool)
     mutated[elite_rows] = False
     nxt, record = mutate(nxt, mutated, config, rng, record, counts)
-    counts["crossovers"] = counts.get("crossovers", 0) + int(crossing.sum())
     counts["interspecies"] = counts.get("interspecies", 0) + int(np.sum(crossing & interspecies))
     return nxt, record
