@@ -243,7 +243,7 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
                 and entries(s)[-1]["best_fitness"] >= stage.fitness_threshold)
             while not done(state):
                 start = time.perf_counter()
-                nets = neat.networks(state)
+                nets = neat.networks(state)  # from the population alone (no grow_from): the same after a resume
                 fitness = np.asarray(task(nets))
                 state, info = neat.tell(state, fitness, eval_seconds=time.perf_counter() - start)
                 entry = {**info, "stage": f"{name}.{key}",
@@ -340,16 +340,15 @@ def make_features(name: str, config, p):
 
 
 def save_features(path, features) -> None:
-    write_json(path, {"class": type(features).__name__, "fields": dataclasses.asdict(features)})
+    from experiments.features import to_dict
+
+    write_json(path, to_dict(features))
 
 
 def load_features(path):
-    from experiments import features
+    from experiments.features import from_dict
 
-    data = read_json(path)
-    cls = {"PositionAngleFeatures": features.PositionAngleFeatures,
-           "AngleActivationFeatures": features.AngleActivationFeatures}[data["class"]]
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["fields"].items()})
+    return from_dict(read_json(path))
 
 
 def single_network(genome, neat_config):

@@ -39,7 +39,7 @@ def test_run_prints_one_line_per_generation_a_line_per_stage_and_the_results(smo
     lines = out.splitlines()
     pa = [l for l in lines if re.match(r"\[position_angle 0_regression\] gen +\d+ \| best [\d.]+ \| mean", l)]
     assert len(pa) == 3 and all("champion wmse" in l and "nrmse" in l for l in pa)
-    closed = [l for l in lines if l.startswith("[angle_activation_working 1_closed_loop] gen")]
+    closed = [l for l in lines if l.startswith("[angle_activation_working 0_closed_loop] gen")]
     assert len(closed) == 2 and all("held_fraction" in l for l in closed)
     for stage, record in metrics["stages"].items():
         assert f"stage {stage}: {record['wall_s']:.1f} s" in lines
@@ -65,11 +65,11 @@ def test_the_run_folder_holds_config_datasets_checkpoints_genomes_and_evaluation
     saved = Dataset.load(folder / "datasets" / "position_angle")
     np.testing.assert_array_equal(saved.inputs, rebuilt.inputs)
     assert saved.meta == json.loads(json.dumps(rebuilt.meta))
-    for name in ("angle_activation_working", "closed_loop_reaches"):
-        assert Dataset.load(folder / "datasets" / name).size == metrics["datasets"][name]["num_samples"]
-    assert "angle_activation_paper" not in metrics["datasets"]  # not enabled: not built
-    for name, stages in (("position_angle", ["0_regression"]),
-                         ("angle_activation_working", ["0_regression", "1_closed_loop"])):
+    assert Dataset.load(folder / "datasets" / "closed_loop_reaches").size == \
+        metrics["datasets"]["closed_loop_reaches"]["num_samples"]
+    assert list(metrics["datasets"]) == ["position_angle", "closed_loop_reaches"]  # only the sets a stage uses
+    for name, stages in (("position_angle", ["0_regression", "1_regression"]),
+                         ("angle_activation_working", ["0_closed_loop"])):
         history = json.loads((folder / "controllers" / f"{name}.history.json").read_text())
         assert len(history) == metrics["controllers"][name]["generations"]
         state = load_checkpoint(folder / "checkpoints" / f"{name}.{stages[-1]}.npz")
@@ -92,9 +92,8 @@ def test_metrics_json_follows_the_documented_schema(smoke):
     assert (m["experiment"], m["config_name"], m["seed"], m["complete"]) == ("reach", "smoke", 0, True)
     assert m["wall_s"] == pytest.approx(sum(s["wall_s"] for s in m["stages"].values()))
     assert list(m["stages"]) == [
-        "datasets.position_angle", "datasets.angle_activation_working", "datasets.closed_loop_reaches",
-        "train.position_angle.0_regression", "train.angle_activation_working.0_regression",
-        "train.angle_activation_working.1_closed_loop", "evaluate", "figures"]
+        "datasets.position_angle", "datasets.closed_loop_reaches", "train.position_angle.0_regression",
+        "train.position_angle.1_regression", "train.angle_activation_working.0_closed_loop", "evaluate", "figures"]
     for c in m["controllers"].values():
         for key, kind in (("best_fitness", float), ("generations", int), ("hidden_nodes", int),
                           ("enabled_connections", int), ("train_wall_s", float), ("eval_s", float),
@@ -102,10 +101,9 @@ def test_metrics_json_follows_the_documented_schema(smoke):
             assert isinstance(c[key], kind), key
         assert 0 <= c["best_fitness"] <= 1 and c["generations"] == sum(s["generations"] for s in c["stages"])
         assert c["best_fitness"] == c["stages"][-1]["best_fitness"]
-    assert m["controllers"]["position_angle"]["generations"] == 3
-    assert [s["fitness"] for s in m["controllers"]["angle_activation_working"]["stages"]] == ["regression",
-                                                                                               "closed_loop"]
-    assert set(m["controllers"]["angle_activation_working"]["stages"][1]["components"]) == {
+    assert [s["generations"] for s in m["controllers"]["position_angle"]["stages"]] == [3, 2]
+    assert set(m["controllers"]["position_angle"]["stages"][0]["components"]) == {"wmse", "nrmse", "nonfinite"}
+    assert set(m["controllers"]["angle_activation_working"]["stages"][0]["components"]) == {
         "mean_final_error_m", "held_fraction", "nonfinite"}
     e = m["evaluation"]
     assert (e["n_targets"], e["n_starts"], e["n_reaches"], e["steps"], e["hold_steps"]) == (3, 1, 3, 8, 3)

@@ -43,10 +43,11 @@ def uninterrupted(tmp_path_factory):
     return results(folder)
 
 
-# PA has 3 generations, AA 2 regression + 2 closed-loop; checkpoints every 2 generations. Stopping after 2
-# resumes from a mid-stage checkpoint; after 4 loses an unsaved generation of the AA regression stage; after
-# 6 stops in the first closed-loop generation, before that stage's first checkpoint.
-@pytest.mark.parametrize("stop", [2, 4, 6])
+# Generations 1-3: PA stage 0, 4-5: PA stage 1, 6-7: AA closed loop; checkpoints every 2 generations. Stopping
+# after 2 resumes from a mid-stage checkpoint; after 3, at the end of a stage not yet marked done; after 4, in
+# a stage before its first checkpoint (it restarts from the previous stage's state); after 6, likewise in the
+# closed-loop stage of the next controller.
+@pytest.mark.parametrize("stop", [2, 3, 4, 6])
 def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted, stop):
     text = SMOKE.read_text()
     start(tmp_path, text)
