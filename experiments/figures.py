@@ -124,8 +124,8 @@ def node_names(features) -> dict[int, str]:
 
     if isinstance(features, PositionAngleFeatures):
         inputs = [f"θ{j + 1}" for j in range(3)]
-        for frame in features.target_frames:
-            suffix = "" if frame == "base" else f" ({frame})"
+        for frame in features.target_frames:  # short labels: they are drawn inside the node circles
+            suffix = {"base": "", "upper_arm": "_ua", "forearm": "_fa", "hand": "_h"}[frame]
             inputs += [f"x{suffix}", f"y{suffix}"]
         outputs = [f"Δθ{j + 1}" for j in range(3)]
     else:

@@ -22,7 +22,7 @@ def assert_png(path):
 def test_node_names_follow_the_feature_layout():
     pa = features.PositionAngleFeatures.for_arm(P, target_frames=("base", "hand"))
     names = figures.node_names(pa)
-    assert [names[i] for i in range(pa.num_inputs)] == ["θ1", "θ2", "θ3", "x", "y", "x (hand)", "y (hand)"]
+    assert [names[i] for i in range(pa.num_inputs)] == ["θ1", "θ2", "θ3", "x", "y", "x_h", "y_h"]
     assert pa.num_inputs not in names  # the bias node keeps its own label
     assert [names[pa.num_inputs + 1 + j] for j in range(3)] == ["Δθ1", "Δθ2", "Δθ3"]
     aa = features.AngleActivationFeatures.for_arm(P, inputs=("fiber_length", "fiber_velocity", "dtheta"))
