@@ -406,6 +406,9 @@ class StageConfig:
     fitness_threshold: float | None = option(None, "end the stage early once the best fitness reaches this "
                                              "(unset: never)", low=0.0, high=1.0)
     chunk_size: int = option(1024, "regression: samples per evaluation chunk (memory, not results)", low=1)
+    near_target_boost: float = option(0.0, "regression of a Position-Angle net: samples whose target is within "
+                                      "1 cm of the hand weigh 1 + this (the final approach decides the last "
+                                      "millimetres)", low=0.0)
     steps: int = option(30, "closed_loop: control steps per reach", low=1)
     hold_steps: int = option(10, "closed_loop: the cost is the mean error over the last this many steps", low=1)
     tolerance_m: float = option(0.01, "closed_loop: error unit of the cost (and the held criterion), m", low=0.0,
@@ -416,6 +419,9 @@ class StageConfig:
                                  "network or the damped least-squares map", choices=("neat", "dls"))
 
     def check(self, path):
+        if self.fitness != "regression" and self.near_target_boost:
+            raise ConfigError(f"{_join(path, 'near_target_boost')}: only for regression stages, got "
+                              f"{self.near_target_boost} with fitness {self.fitness!r}")
         if self.fitness == "closed_loop" and self.hold_steps > self.steps:
             raise ConfigError(f"{_join(path, 'hold_steps')}: must be <= steps ({self.steps}), got {self.hold_steps}")
 
@@ -504,7 +510,8 @@ class PositionAngleControllerConfig:
     neat: dict = option(_neat_table(150, tasks.PA_NEAT_OVERRIDES), "jaxneat.NEATConfig options (any key of the "
                         "jaxneat section): the keys given override these, which override the preset (paper or "
                         "neat-python); inputs and outputs come from the features")
-    stages: tuple[StageConfig, ...] = option([StageConfig("regression", 100)], "the training schedule")
+    stages: tuple[StageConfig, ...] = option([StageConfig("regression", 100, near_target_boost=4.0)],
+                                             "the training schedule")
 
     num_outputs = 3
 
@@ -537,6 +544,10 @@ class AngleActivationControllerConfig:
         self.neat_config(path)
         if not self.stages:
             raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
+        for i, stage in enumerate(self.stages):
+            if stage.near_target_boost:
+                raise ConfigError(f"{_join(path, 'stages')}.{i}.near_target_boost: only for Position-Angle "
+                                  f"nets (their samples have a target), got {stage.near_target_boost}")
 
     def neat_config(self, path):
         return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))

@@ -396,7 +396,9 @@ def make_task(rf: RunFolder, config, p, name: str, features, stage):
     from experiments import tasks
 
     if stage.fitness == "regression":
-        return tasks.RegressionTask(_dataset(rf, _REGRESSION_SET[name]), features, chunk_size=stage.chunk_size, p=p)
+        dataset = _dataset(rf, _REGRESSION_SET[name])
+        weights = tasks.near_target_weights(dataset, boost=stage.near_target_boost) if stage.near_target_boost else None
+        return tasks.RegressionTask(dataset, features, weights=weights, chunk_size=stage.chunk_size, p=p)
     position_angle = policy(rf.path, config, p, "dls" if stage.position_angle == "dls" else "neat_pa")
     return tasks.ClosedLoopTask.from_dataset(p, position_angle, features, _dataset(rf, "closed_loop_reaches"),
                                              steps=stage.steps, epsilon_m=stage.epsilon_m,

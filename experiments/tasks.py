@@ -24,8 +24,9 @@ docstring has the measured numbers):
   `pa_features` (theta and the target offset seen from the three links: the Jacobian-transpose step is linear
   in these, so NEAT's minimal genome already steers; saturating at 5 cm), `pa_neat_config` (the "paper"
   preset with `PA_NEAT_OVERRIDES`: tanh hidden nodes, clamped outputs, per-gene weight mutation 0.2 of power
-  0.2 instead of 0.9 of 0.5, more structural mutation, 8 species), `RegressionTask`. Population 150;
-  100 generations (quick, ~30 s) or 300 (paper).
+  0.2 instead of 0.9 of 0.5, more structural mutation, 8 species), `RegressionTask` with
+  `near_target_weights` (samples within 1 cm of the target count 5 times). Population 150; 100 generations
+  (quick, ~30 s) or 300 (paper).
 - Angle-Activation, working design: `ClosedLoopTask.from_dataset` on `datasets.closed_loop_reaches`
   (long reaches from the reference posture plus short ones from moving states, 30 steps, hold over the
   last 10), DLS Position-Angle stage in the loop; `aa_features` (commanded fibre-length change and fibre
@@ -48,6 +49,7 @@ import numpy as np
 
 import jaxarm
 from experiments import features as _features
+from experiments.features import dataset_blocks
 from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_population
 from jaxneat.config import NEATConfig
 from jaxneat.network import population_loss
@@ -75,6 +77,13 @@ AA_NEAT_OVERRIDES = dict(
     node_add_prob=0.05, conn_add_prob=0.1, target_num_species=8,
     initial_node_capacity=64, initial_conn_capacity=512,
 )
+
+
+def near_target_weights(dataset, radius_m=0.01, boost=4.0):
+    """Sample weights (S,) of a Position-Angle dataset: 1 + boost for samples whose target is within radius_m
+    of the hand (the final approach decides the last millimetres), 1 elsewhere."""
+    rel = dataset_blocks(dataset, ("target_rel",))["target_rel"]
+    return (1.0 + boost * (np.linalg.norm(rel, axis=1) < radius_m)).astype(np.float32)
 
 
 def pa_features(p, target_frames=PA_TARGET_FRAMES, **kwargs):

@@ -116,6 +116,12 @@ def test_constraints_between_keys():
     assert error_of('[controllers.angle_activation_working.features]\ninputs = ["theta", "omega"]') == (
         "controllers.angle_activation_working.features.inputs: must include dtheta or fiber_length_change "
         "(the commanded rotation)")
+    assert error_of('[[controllers.angle_activation_working.stages]]\nfitness = "closed_loop"\n'
+                    'near_target_boost = 4.0') == ("controllers.angle_activation_working.stages.0.near_target_boost: "
+                                                   "only for regression stages, got 4.0 with fitness 'closed_loop'")
+    assert error_of('[controllers.angle_activation_paper]\nenabled = true\n'
+                    '[[controllers.angle_activation_paper.stages]]\nnear_target_boost = 1.0').startswith(
+        "controllers.angle_activation_paper.stages.0.near_target_boost: only for Position-Angle nets")
 
 
 def test_a_partial_table_keeps_the_defaults_of_its_parent():

@@ -101,3 +101,13 @@ def test_closed_loop_task_from_a_reach_dataset():
     with pytest.raises(ValueError, match="closed_loop_reaches"):
         tasks.ClosedLoopTask.from_dataset(P, reference.dls_policy(P), f, datasets.Dataset(
             d.inputs, d.targets, dict(d.meta, kind="position_activation")))
+
+
+def test_near_target_weights():
+    from experiments.datasets import Dataset
+
+    rel = np.array([[0.001, 0.0], [0.0, 0.02], [-0.006, 0.006], [0.3, 0.1]], np.float32)
+    meta = {"kind": "position_angle_paper", "input_blocks": ["theta", "target_rel"], "output_block": "dtheta",
+            "num_samples": 4}
+    d = Dataset(np.c_[np.zeros((4, 3), np.float32), rel], np.zeros((4, 3), np.float32), meta)
+    np.testing.assert_array_equal(tasks.near_target_weights(d, radius_m=0.01, boost=4.0), [5.0, 1.0, 5.0, 1.0])

@@ -158,7 +158,7 @@ def main(argv=None) -> None:
         note = f"  (neat-python eval scaled from {sample} genomes)" if sample else ""
         print(f"{task:<11}{pop:>7} | {1e3 * je:>12.1f}{1e3 * jr:>9.1f}{1e3 * (je + jr):>9.1f} | {1e3 * ne:>12.1f}"
               f"{1e3 * nr:>9.1f}{1e3 * (ne + nr):>9.1f} | {(ne + nr) / (je + jr):>13.1f}x{ne / je:>7.1f}x"
-              f"{nr / jr:>7.1f}x{note}")
+              f"{nr / jr:>7.1f}x{note}", flush=True)
     print("\nTargets: >= 10x per generation at xor pop 1000, >= 100x on the regression set, jaxneat "
           "reproduction at pop 1000 within 20 ms.")
 

@@ -215,7 +215,7 @@ def print_table(criterion: str, results: dict[str, list[Outcome]], pop_size: int
         s = summarise(outcomes)
         print(f"{library:<14}{s['runs']:>5}{s['failures']:>9}{s['mean']:>10.1f}{s['median']:>8.1f}"
               f"{s['worst']:>7.0f}{s['mean'] * pop_size:>11.0f}{s['hidden']:>8.2f}{s['enabled']:>8.2f}"
-              f"{s['seconds']:>9.1f}")
+              f"{s['seconds']:>9.1f}", flush=True)
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -35,7 +35,9 @@ reference posture, 60 steps; "held" = below 1 cm over the last 10 steps; epsilon
 Best fitness / hidden nodes / enabled connections / training time: paper budget PA 0.802 / 10 / 54 / 73 s, AA
 0.701 / 5 / 173 / 907 s, paper-faithful PA 0.576 / 0 / 5 / 23 s, paper-faithful AA 0.442 / 5 / 193 / 48 s;
 quick budget PA 0.774 / 6 / 41 / 30 s, AA 0.728 / 0 / 168 / 100 s. Wall time: quick 195 s, paper (with
---paper) 1209 s. Single runs: an AA run with the paper budget's settings but 120 generations (and other
+--paper) 1209 s. The table's PA rows were measured with unweighted regression; with `near_target_weights`
+(now used, and the runner's default `near_target_boost = 4`) the G1 quick-budget row became 100 % held,
+1.01 mm median, 2.0 mm p95, 0.81 mm at epsilon 0 (`--budget quick --pa-only`, PA fitness 0.757, 2 hidden, 12 s). Single runs: an AA run with the paper budget's settings but 120 generations (and other
 compiled shapes, so a different evolution) gave 95 % held, 2.7 mm with the DLS stage.
 """
 
@@ -118,6 +120,7 @@ def main():
     parser.add_argument("--budget", choices=BUDGETS, default="quick")
     parser.add_argument("--paper", action="store_true", help="also train and measure the paper-faithful pair")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pa-only", action="store_true", help="stop after the Position-Angle net (G1)")
     parser.add_argument("--out", type=pathlib.Path, default=None)
     args = parser.parse_args()
     budget = BUDGETS[args.budget]
@@ -133,12 +136,14 @@ def main():
 
     measure(p, "classical reference", *reference.reference_controller(p), targets, starts, results)
 
-    pa_task = tasks.RegressionTask(pa_set, pa_features)
+    pa_task = tasks.RegressionTask(pa_set, pa_features, weights=tasks.near_target_weights(pa_set))
     pa_net, results["training"]["position_angle"] = evolve(
         "PA", tasks.pa_neat_config(pa_features, pop_size=budget["pa_pop"]), pa_task, budget["pa_generations"],
         args.seed)
     pa_policy = control.network_policy(pa_net, pa_features, p)
     measure(p, "G1: NEAT PA + classical AA", pa_policy, reference.classical_policy(p), targets, starts, results)
+    if args.pa_only:
+        return finish(args, results, wall)
 
     reaches = datasets.closed_loop_reaches(p, n_long=budget["n_long"], n_short=budget["n_short"], seed=999 + args.seed)
     aa_features = tasks.aa_features(p)
@@ -167,6 +172,10 @@ def main():
         measure(p, "paper: NEAT PA + NEAT AA (grid)", paper_pa, paper_aa, targets, starts, results)
         measure(p, "    DLS PA + paper NEAT AA", reference.dls_policy(p), paper_aa, targets, starts, results)
 
+    finish(args, results, wall)
+
+
+def finish(args, results, wall):
     results["wall_seconds"] = time.perf_counter() - wall
     print(f"wall time {results['wall_seconds']:.0f} s", flush=True)
     if args.out:
