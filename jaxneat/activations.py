@@ -40,14 +40,17 @@ def activation_index(name: str) -> int:
         ) from None
 
 
-def apply_activation(index, x):
+def apply_activation(index, x, candidates=None):
     """Apply the activation with table index ``index`` (an int array broadcastable to ``x``) to ``x``.
 
-    All functions are evaluated and the right one is selected, so this works on traced indices under
-    ``jit``/``vmap``; callers that know the index statically can call ``ACTIVATION_FUNCTIONS[i]`` instead.
+    The functions of ``candidates`` (a static tuple of table indices, default all) are evaluated and the
+    right one is selected, so this works on traced indices under ``jit``/``vmap``; an index outside
+    ``candidates`` gets the last candidate. Callers that know the index statically can call
+    ``ACTIVATION_FUNCTIONS[i]`` instead.
     """
+    candidates = tuple(range(len(ACTIVATION_FUNCTIONS))) if candidates is None else tuple(candidates)
     index = jnp.asarray(index)
-    out = jnp.zeros_like(x)
-    for i, fn in enumerate(ACTIVATION_FUNCTIONS):
-        out = jnp.where(index == i, fn(x), out)
+    out = ACTIVATION_FUNCTIONS[candidates[-1]](x)
+    for i in candidates[:-1]:
+        out = jnp.where(index == i, ACTIVATION_FUNCTIONS[i](x), out)
     return out

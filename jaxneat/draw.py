@@ -8,7 +8,7 @@ import numpy as np
 
 from jaxneat.activations import ACTIVATION_NAMES
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome
-from jaxneat.graph import longest_path_depth
+from jaxneat.graph import longest_paths
 
 
 def layout(genome: Genome) -> dict[int, tuple[float, float]]:
@@ -18,7 +18,7 @@ def layout(genome: Genome) -> dict[int, tuple[float, float]]:
     src = np.array([index[int(a)] for a in genome.conn_in], np.int64)
     dst = np.array([index[int(b)] for b in genome.conn_out], np.int64)
     sources = np.isin(genome.node_kind, (NODE_INPUT, NODE_BIAS))
-    depth = longest_path_depth(len(ids), src, dst, sources)
+    depth = longest_paths((~sources)[None], src, dst, np.zeros_like(src))[0]
     outputs = genome.node_kind == NODE_OUTPUT
     last = int(depth[~outputs].max(initial=0)) + 1
     depth = np.where(outputs, max(last, int(depth.max(initial=1))), depth)

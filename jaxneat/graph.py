@@ -1,4 +1,4 @@
-"""Vectorised graph queries over padded genomes: node-slot lookup, reachability, cycles, depth.
+"""Vectorised graph queries over padded genomes: node-slot lookup, reachability, cycles, depth (longest paths).
 
 Every function works on a stack of R genomes at once (leading axis R), so the host never loops over genomes.
 """
@@ -51,15 +51,22 @@ def has_cycle(num_slots: int, in_slot: np.ndarray, out_slot: np.ndarray, mask: n
     return remaining.any(axis=1)
 
 
-def longest_path_depth(num_nodes: int, src: np.ndarray, dst: np.ndarray, sources: np.ndarray) -> np.ndarray:
-    """Depth of every node of one DAG: 0 for ``sources`` (a boolean mask), else 1 + the deepest predecessor
-    (nodes without predecessors get 1). ``src``/``dst`` are node indices of the edges."""
-    depth = np.where(sources, 0, 1)
-    for _ in range(num_nodes):
-        new = depth.copy()
+def longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_edge: np.ndarray) -> np.ndarray:
+    """Depth (P, N) of every node of P DAGs: the larger of ``base`` (P, N) and 1 + the depth of its deepest
+    predecessor along the edges ``src -> dst`` (flat indices p * N + slot; ``genome_of_edge`` is p).
+
+    Jacobi relaxation: a DAG of N nodes converges within N sweeps, while a node on a cycle exceeds N after
+    N sweeps, which names the cyclic genomes.
+    """
+    P, N = base.shape
+    base = base.astype(np.int64).ravel()
+    depth = base.copy()
+    for _ in range(N + 1):
+        new = base.copy()
         np.maximum.at(new, dst, depth[src] + 1)
-        new[sources] = 0
         if np.array_equal(new, depth):
-            return depth
+            return depth.reshape(P, N)
         depth = new
-    raise ValueError("the graph contains a cycle")
+    cyclic = np.unique(genome_of_edge[depth[dst] > N])
+    raise ValueError(f"genome {cyclic[0]}: the enabled connections contain a cycle (a feed-forward network "
+                     f"must be a DAG); cyclic genomes: {cyclic.tolist()}")

@@ -52,8 +52,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxneat.activations import ACTIVATION_FUNCTIONS, ACTIVATION_NAMES, activation_index
+from jaxneat.activations import ACTIVATION_FUNCTIONS, ACTIVATION_NAMES, activation_index, apply_activation
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
+from jaxneat.graph import longest_paths
 
 __all__ = [
     "Networks",
@@ -230,27 +231,6 @@ def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.nd
     return slots[0], slots[1]
 
 
-def _longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                   genome_of_edge: np.ndarray) -> np.ndarray:
-    """``base`` (P, N) plus the longest path of edges ``src -> dst`` (flat node indices) ending at each node.
-
-    Jacobi relaxation: a DAG of N nodes converges within N sweeps, while a node on a cycle exceeds N after
-    N sweeps, which names the cyclic genomes.
-    """
-    P, N = base.shape
-    base = base.astype(np.int64).ravel()
-    depth = base.copy()
-    for _ in range(N + 1):
-        new = base.copy()
-        np.maximum.at(new, dst, depth[src] + 1)
-        if np.array_equal(new, depth):
-            return depth.reshape(P, N)
-        depth = new
-    cyclic = np.unique(genome_of_edge[depth[dst] > N])
-    raise ValueError(f"genome {cyclic[0]}: the enabled connections contain a cycle (a feed-forward network "
-                     f"must be a DAG); cyclic genomes: {cyclic.tolist()}")
-
-
 def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src: np.ndarray,
                    dst: np.ndarray, levels: int) -> np.ndarray:
     """Level (0 .. levels-1) of every level node (P, N), between its earliest (depth - 2) and its latest
@@ -262,7 +242,7 @@ def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src:
     does too.
     """
     genome = np.arange(P)[:, None]
-    height = _longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N)
+    height = longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N)
     earliest, latest = depth - 2, levels - 1 - height
     scale = 64
     f = (genome * 40503 % 65536) * scale // 65536  # golden-ratio fractions of the scale, exact integers
@@ -316,7 +296,7 @@ def _topology(population: Population, fed: np.ndarray, n_src: int):
         p, c = np.argwhere(into_source)[0]
         raise ValueError(f"genome {p}: enabled connection slot {c} ends in an input or bias node")
     a_p, a_c = np.nonzero(active)
-    depth = _longest_paths(fed, a_p * N + in_slot[a_p, a_c], a_p * N + out_slot[a_p, a_c], a_p)
+    depth = longest_paths(fed, a_p * N + in_slot[a_p, a_c], a_p * N + out_slot[a_p, a_c], a_p)
     return active, in_slot, out_slot, depth
 
 
@@ -470,11 +450,7 @@ def with_parameters(nets: Networks, conn_weight=None, node_bias=None, node_respo
 
 def _activate(z, act, activations):
     """Row r of ``z`` (rows, ...) through activation ``act[r]``, for the static set ``activations``."""
-    out = ACTIVATION_FUNCTIONS[activations[-1]](z)
-    act = act.reshape(act.shape + (1,) * (z.ndim - act.ndim))
-    for a in activations[:-1]:
-        out = jnp.where(act == a, ACTIVATION_FUNCTIONS[a](z), out)
-    return out
+    return apply_activation(act.reshape(act.shape + (1,) * (z.ndim - act.ndim)), z, activations)
 
 
 def _node_terms(nets: Networks):
