@@ -118,6 +118,15 @@ class NEATConfig:
     max_node_capacity: int = 0
     max_conn_capacity: int = 0
 
+    # Gradient refinement (jaxneat.refine; off while refine_every = 0): every refine_every generations the
+    # refine_top best genomes of every species take refine_steps Adam steps on a differentiable loss.
+    refine_every: int = 0
+    refine_steps: int = 10
+    refine_learning_rate: float = 0.01
+    refine_mode: str = "lamarckian"  # refined weights written back (inherited), or "baldwinian": fitness only
+    refine_top: int = 1
+    refine_biases: bool = True  # refine the node biases too (else the connection weights only)
+
     def __post_init__(self):
         _validate(self)
 
@@ -174,7 +183,7 @@ _NON_NEGATIVE = (
     "compatibility_disjoint_coefficient", "compatibility_weight_coefficient",
     "compatibility_normalize_min_genes", "target_num_species", "compatibility_threshold_step",
     "species_elitism", "elitism", "elitism_min_species_size", "initial_node_capacity",
-    "initial_conn_capacity", "max_node_capacity", "max_conn_capacity",
+    "initial_conn_capacity", "max_node_capacity", "max_conn_capacity", "refine_every",
 )
 _CHOICES = {
     "initial_connection": ("full",),
@@ -186,6 +195,7 @@ _CHOICES = {
     "weight_mutate_type": ("gaussian", "uniform"),
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
+    "refine_mode": ("lamarckian", "baldwinian"),
 }
 
 
@@ -270,6 +280,9 @@ def _validate(c: NEATConfig) -> None:
     require(c.compatibility_threshold_min > 0, "compatibility_threshold_min", "must be > 0")
     require(c.max_stagnation >= 1, "max_stagnation", "must be >= 1")
     require(0.0 < c.survival_threshold <= 1.0, "survival_threshold", "must be in (0, 1]")
+    require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
+    require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
+    require(c.refine_top >= 1, "refine_top", "must be >= 1")
     n_conns = (c.num_inputs + int(c.bias_node)) * c.num_outputs
     for kind, needed in (("node", c.num_fixed_nodes), ("conn", n_conns)):
         initial, maximum = f"initial_{kind}_capacity", f"max_{kind}_capacity"

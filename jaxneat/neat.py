@@ -118,16 +118,23 @@ class NEAT:
             raise ValueError("best: no generation has been evaluated yet (call tell first)")
         return state.best_genome
 
-    def tell(self, state: NEATState, fitness, eval_seconds: float | None = None) -> tuple[NEATState, dict]:
+    def tell(self, state: NEATState, fitness, eval_seconds: float | None = None,
+             refine_info: dict | None = None) -> tuple[NEATState, dict]:
         """Give the fitness (P,) of ``state.population`` (maximised) and get the next generation.
 
         NaN or infinite fitness counts as the worst and is reported in ``info["nonfinite_fitness"]``; a
-        fitness of the wrong length or dtype raises an error.
+        fitness of the wrong length or dtype raises an error. ``refine_info``: what ``jaxneat.refine.refine``
+        returned for this generation (required when the config's ``refine_every`` makes it due; merged into
+        ``info``).
         """
         start = time.perf_counter()
         c = self.config
         if state.config is not c and state.config != c:
             raise ValueError("state: this state was created with a different config")
+        if refine_info is None and c.refine_every > 0 and state.generation % c.refine_every == 0:
+            raise ValueError(f"refine_every: generation {state.generation} is due for gradient refinement "
+                             f"(refine_every = {c.refine_every}); pass NEAT.run a refinement, or call "
+                             "jaxneat.refine.refine before tell and give its info as refine_info")
         pop = state.population
         fitness = Fitness.clean(check_fitness(fitness, pop.size))
         rng = _generator(state.rng_state)
@@ -190,21 +197,30 @@ class NEAT:
             "compatibility_threshold": float(threshold),
             "eval_seconds": eval_seconds,
             "reproduction_seconds": time.perf_counter() - start,
+            **(refine_info or {}),
         }
         next_state = NEATState(c, generation + 1, next_pop, next_member, next_species, record, float(threshold),
                                rng.bit_generator.state, best, state.history + (info,))
         return next_state, info
 
     def run(self, fitness_fn: Callable[[Any], Any], generations: int, fitness_threshold: float | None = None,
-            reporters: Sequence | None = None, *, seed: int = 0, state: NEATState | None = None) -> RunResult:
+            reporters: Sequence | None = None, *, seed: int = 0, state: NEATState | None = None,
+            refinement=None) -> RunResult:
         """Evolve for up to ``generations`` generations from ``init(seed)`` (or from ``state``).
 
         ``fitness_fn(nets)`` gets the compiled networks of the whole population and returns a (P,) array.
         Stops early once the best fitness of a generation reaches ``fitness_threshold``. ``reporters``
-        default to one ``StdOutReporter``; pass ``[]`` for silence.
+        default to one ``StdOutReporter``; pass ``[]`` for silence. ``refinement``: a
+        ``jaxneat.refine.Refinement`` (the differentiable loss), required exactly when the config's
+        ``refine_every`` > 0; the due generations are refined after evaluation (``jaxneat.refine.refine``).
         """
+        from jaxneat import refine  # refine -> neat: imported on use
         from jaxneat.report import StdOutReporter  # report -> checkpoint -> neat: imported on use
 
+        if (refinement is None) != (self.config.refine_every == 0):
+            raise ValueError("refine_every: " + ("> 0 needs a refinement (NEAT.run(..., refinement=...))"
+                                                 if refinement is None else
+                                                 "is 0 (off), but a refinement was given"))
         state = self.init(seed) if state is None else state
         reporters = [StdOutReporter()] if reporters is None else list(reporters)
         for reporter in reporters:
@@ -215,7 +231,11 @@ class NEAT:
             start = time.perf_counter()
             nets = self.networks(state, grow_from=nets)
             fitness = np.asarray(fitness_fn(nets))
-            state, info = self.tell(state, fitness, eval_seconds=time.perf_counter() - start)
+            eval_seconds = time.perf_counter() - start
+            refine_info = None
+            if refine.is_due(self.config, state.generation):
+                state, fitness, refine_info = refine.refine(self, state, fitness, refinement, fitness_fn)
+            state, info = self.tell(state, fitness, eval_seconds=eval_seconds, refine_info=refine_info)
             for reporter in reporters:
                 reporter.generation(self, state, info)
             if fitness_threshold is not None and info["best_fitness"] >= fitness_threshold:

@@ -1,0 +1,206 @@
+"""Gradient refinement of evolved networks inside the NEAT loop (Lamarckian or Baldwinian learning).
+
+NEAT evolves topology and weights together; since a population's evaluation here is a differentiable JAX
+function of the genomes' parameter arrays (``jaxneat.network``), the weights of promising genomes can also
+be tuned by a few gradient steps, a memetic / hybrid scheme in the spirit of Hinton & Nowlan (1987), "How
+learning can guide evolution" (Baldwin effect) and of Lamarckian evolution of network weights.
+
+Config keys (``jaxneat.config.NEATConfig``; off while ``refine_every = 0``): at every generation g with
+``g % refine_every == 0``, after the population is evaluated and before ``NEAT.tell``, the ``refine_top``
+best genomes of every species take ``refine_steps`` Adam steps (optax, ``refine_learning_rate``) on the
+refinement loss, a (P,) per-genome loss of the compiled networks. Only the connection weights of valid,
+enabled connections and (with ``refine_biases``) the biases of hidden and output nodes move: the gradient
+of every other slot (disabled genes, empty padding slots, inputs) is masked to zero and the slot is kept
+as it was, so the topology never changes. Refined values are clipped to the config's weight and bias
+ranges. A genome whose refined fitness is not better than its evaluated one (or not finite) keeps its
+parameters and fitness ("rejected").
+
+- ``refine_mode = "lamarckian"``: the refined parameters are written into the population
+  (``jaxneat.neat.replace_parameters``), so offspring inherit them, and the refined fitness is told.
+- ``refine_mode = "baldwinian"``: the genomes stay as evolved; only their fitness is the refined one
+  (fitness of what the genome can learn). ``state.best_genome`` is then an unrefined genome carrying its
+  refined fitness: ``refine_genome`` gives the network that fitness belongs to.
+
+Use ``NEAT.run(fitness_fn, generations, refinement=Refinement(loss_fn, data))``, or in a custom loop
+``state, fitness, info = refine(neat, state, fitness, refinement, fitness_fn)`` followed by
+``neat.tell(state, fitness, refine_info=info)`` (``tell`` refuses a generation that is due for refinement
+without one, so a config asking for refinement is never silently ignored).
+The refined genomes are compiled as a sub-population padded to a power of two (at least 8) by repeating
+the first, grown from the last sub-population of the same size and capacities (``compile_networks``'s
+``grow_from``: shapes only grow), so the jitted Adam loop compiles once per size bucket, not per call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, next_pow2
+from jaxneat.network import compile_networks, population_loss, with_parameters
+
+MIN_BATCH = 8
+# (batch size, node capacity, conn capacity, activations) -> the last compiled sub-population: compiled
+# shapes only (results do not depend on it), so repeated refinements reuse the compiled loop
+_LAST_COMPILED: dict = {}
+
+
+@dataclasses.dataclass(frozen=True)
+class Refinement:
+    """What refinement trains on: ``loss_fn(nets, data) -> (P,)`` per-genome loss, differentiable in
+    ``nets.conn_weight`` / ``nets.node_bias`` (a module-level function: it is static in the jitted loop),
+    and ``data``, a pytree of arrays (traced). ``weighted_mse`` with ``(x, y, w)`` is the regression loss."""
+
+    loss_fn: Callable
+    data: Any
+
+
+def _weighted_square_error(prediction, target_and_weight):
+    target, weight = target_and_weight
+    return weight * jnp.sum(jnp.square(prediction - target))
+
+
+def weighted_mse(nets, data, chunk_size: int = 1024):
+    """Per-genome weighted mean squared error (P,): data = (x (S, I), y (S, O), w (S,)),
+    sum_s w_s ||net(x_s) - y_s||^2 / (O sum_s w_s)."""
+    x, y, w = data
+    total = population_loss(nets, x, (y, w), _weighted_square_error, chunk_size=chunk_size)
+    return total / (jnp.sum(w) * y.shape[-1])
+
+
+def regression_refinement(x, y, weights=None) -> Refinement:
+    """The ``weighted_mse`` refinement on inputs x (S, I), targets y (S, O), sample weights (S,) (default 1)."""
+    x, y = jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32)
+    if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
+        raise ValueError(f"x and y must be (S, I) and (S, O) with the same S, got {x.shape} and {y.shape}")
+    w = jnp.ones(x.shape[0], jnp.float32) if weights is None else jnp.asarray(weights, jnp.float32)
+    if w.shape != (x.shape[0],):
+        raise ValueError(f"weights must have shape ({x.shape[0]},), got {w.shape}")
+    return Refinement(weighted_mse, (x, y, w))
+
+
+def is_due(config, generation: int) -> bool:
+    """Whether generation ``generation`` is refined under ``config`` (refine_every > 0 and divides it)."""
+    return config.refine_every > 0 and generation % config.refine_every == 0
+
+
+def select(member_species: np.ndarray, fitness: np.ndarray, top: int) -> np.ndarray:
+    """Indices of the ``top`` best genomes (by fitness, NaN last) of every species, ascending."""
+    member_species = np.asarray(member_species)
+    score = np.where(np.isfinite(fitness), fitness, -np.inf)
+    order = np.lexsort((-score, member_species))  # by species, best first
+    sorted_species = member_species[order]
+    starts = np.flatnonzero(np.r_[True, sorted_species[1:] != sorted_species[:-1]])
+    rank = np.arange(order.size) - np.repeat(starts, np.diff(np.r_[starts, order.size]))
+    return np.sort(order[rank < top])
+
+
+def gradient_masks(population: Population, biases: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(conn (P, C), node (P, N)) bool: the slots refinement may change (valid enabled connections; valid
+    hidden and output nodes if ``biases``)."""
+    conn = population.conn_valid & population.conn_enabled
+    node = population.node_valid & np.isin(population.node_kind, (NODE_HIDDEN, NODE_OUTPUT)) & biases
+    return conn, node
+
+
+@functools.partial(jax.jit, static_argnames=("loss_fn", "steps"))
+def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weight_range, bias_range):
+    """``steps`` masked Adam steps on sum_p loss_p: (conn_weight, node_bias, loss before (P,), after (P,))."""
+    optimizer = optax.adam(learning_rate)
+    params = (nets.conn_weight, nets.node_bias)
+    masks = (conn_mask, node_mask)
+    ranges = (weight_range, bias_range)
+
+    def losses(params):
+        return loss_fn(with_parameters(nets, *params), data)
+
+    def step(carry, _):
+        params, opt_state = carry
+        loss, grads = jax.value_and_grad(lambda q: jnp.sum(losses(q)))(params)
+        grads = jax.tree.map(lambda g, m: jnp.where(m, g, 0.0), grads, masks)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = jax.tree.map(lambda q, u, m, r: jnp.where(m, jnp.clip(q + u, r[0], r[1]), q),
+                              params, updates, masks, ranges)
+        return (params, opt_state), loss
+
+    before = losses(params)
+    (params, _), _ = jax.lax.scan(step, (params, optimizer.init(params)), None, length=steps)
+    return params[0], params[1], before, losses(params)
+
+
+def refine_population(population: Population, config, activations, refinement: Refinement, fitness_fn=None):
+    """Refine every genome of ``population`` (``config``'s refine_* keys, ``activations`` as the run's
+    ``NEAT.activations``). Returns a dict of host arrays over its P genomes: conn_weight (P, C), node_bias
+    (P, N), loss_before, loss_after (P,) and, if ``fitness_fn`` is given, fitness (P,) of the refined
+    networks. Nothing is accepted or rejected here (``refine`` does that)."""
+    n = population.size
+    padded = max(MIN_BATCH, next_pow2(n))
+    batch = population.take(np.r_[np.arange(n), np.zeros(padded - n, np.int64)])
+    key = (padded, batch.node_capacity, batch.conn_capacity, tuple(activations))
+    nets = compile_networks(batch, activations=activations, grow_from=_LAST_COMPILED.get(key))
+    _LAST_COMPILED[key] = nets
+    conn_mask, node_mask = gradient_masks(batch, config.refine_biases)
+    weight, bias, before, after = _adam(
+        nets, jnp.asarray(conn_mask), jnp.asarray(node_mask), refinement.data, refinement.loss_fn,
+        int(config.refine_steps), jnp.float32(config.refine_learning_rate),
+        jnp.array([config.weight_min_value, config.weight_max_value], jnp.float32),
+        jnp.array([config.bias_min_value, config.bias_max_value], jnp.float32))
+    out = {"conn_weight": np.asarray(weight)[:n], "node_bias": np.asarray(bias)[:n],
+           "loss_before": np.asarray(before, np.float64)[:n], "loss_after": np.asarray(after, np.float64)[:n]}
+    if fitness_fn is not None:
+        out["fitness"] = np.asarray(fitness_fn(with_parameters(nets, weight, bias)), np.float64)[:n]
+    return out
+
+
+def refine(neat, state, fitness, refinement: Refinement, fitness_fn: Callable):
+    """Refine the ``refine_top`` best genomes of every species of ``state`` (evaluated as ``fitness``).
+
+    Returns ``(state, fitness, info)``: in Lamarckian mode the state's population carries the accepted
+    refined parameters; the fitness (a copy) holds the refined fitness of every accepted genome; ``info``
+    (for ``NEAT.tell(..., refine_info=info)``) counts refined / accepted genomes and times the refinement.
+    ``fitness_fn(nets) -> (P,)`` is the evolution's fitness (it scores the refined networks).
+    """
+    from jaxneat.neat import replace_parameters  # neat.run calls refine: imported on use
+
+    start = time.perf_counter()
+    c = neat.config
+    fitness = np.array(fitness, np.float64)
+    chosen = select(state.member_species, fitness, c.refine_top)
+    result = refine_population(state.population.take(chosen), c, neat.activations, refinement, fitness_fn)
+    finite = (np.isfinite(result["fitness"]) & np.all(np.isfinite(result["conn_weight"]), axis=1)
+              & np.all(np.isfinite(result["node_bias"]), axis=1))
+    accepted = finite & ~(result["fitness"] <= np.where(np.isfinite(fitness[chosen]), fitness[chosen], -np.inf))
+    gain = np.where(accepted, result["fitness"] - np.where(np.isfinite(fitness[chosen]), fitness[chosen], 0.0), 0.0)
+    if c.refine_mode == "lamarckian" and accepted.any():
+        state = replace_parameters(state, chosen[accepted], conn_weight=result["conn_weight"][accepted],
+                                   node_bias=result["node_bias"][accepted])
+    fitness[chosen[accepted]] = result["fitness"][accepted]
+    info = {
+        "refined": int(chosen.size),
+        "refine_accepted": int(accepted.sum()),
+        "refine_nonfinite": int((~finite).sum()),
+        "refine_mean_gain": float(gain[accepted].mean()) if accepted.any() else 0.0,
+        "refine_seconds": time.perf_counter() - start,
+    }
+    return state, fitness, info
+
+
+def refine_genome(neat, genome: Genome, refinement: Refinement, fitness_fn: Callable | None = None,
+                  node_capacity: int | None = None, conn_capacity: int | None = None) -> Genome:
+    """``genome`` after one refinement (its config's refine_* keys), with the refined fitness if
+    ``fitness_fn`` is given: e.g. the network a Baldwinian run's champion's fitness belongs to. The
+    capacities (default: the genome's, rounded up to powers of two) only decide the compiled shapes: pass
+    the run's to reuse its compiled refinement."""
+    population = Population.from_genomes([genome], node_capacity, conn_capacity)
+    result = refine_population(population, neat.config, neat.activations, refinement, fitness_fn)
+    conn, node = gradient_masks(population, neat.config.refine_biases)
+    population.conn_weight[:] = np.where(conn, result["conn_weight"], population.conn_weight)
+    population.node_bias[:] = np.where(node, result["node_bias"], population.node_bias)
+    return population.genome(0, fitness=float(result["fitness"][0]) if fitness_fn is not None else genome.fitness)
