@@ -1,0 +1,199 @@
+"""Batched independent NEAT runs: many runs advance in lockstep, evaluated together in one call.
+
+Several runs (different population sizes, seeds or configs that share the genome layout: the same inputs,
+outputs and bias node) each keep their own ``NEATState`` and reproduce on the host on their own (``NEAT.tell``,
+unchanged), while the genomes of all runs are evaluated in ONE jitted call per generation:
+
+1. host: the populations are stacked along the genome axis (``jaxneat.genome.concatenate``, padded to the
+   largest node and connection capacity), padded with copies of the first genome to a multiple of the
+   device count D, and cut into D equal shards, each compiled by ``compile_networks`` to the same static
+   sizes (levels, packed list sizes; a shard that needs less is recompiled to the largest);
+2. device: the shards are one ``Networks`` whose genome axis is sharded over a 1-D ``jax.sharding.Mesh``
+   (``NamedSharding``, axis "genomes"), and ``jax.shard_map`` runs the user's fitness function on every
+   device's own shard (each shard's packed lists index only its own genomes, so no device reads another's);
+3. host: the outputs (D * shard, ...) are cut back into the runs' slices, scored (``score_fn``, NumPy) and
+   given to each run's ``tell``.
+
+A genome's network outputs do not depend on which genomes it is compiled with, so with the fitness finished
+on the host a batched run gives exactly the same states as the same run alone with the same seed, and the
+sharded call the same outputs as one device. The evaluator is jitted once per array shape (per function): the combined population size is fixed,
+the capacities grow in powers of two and ``grow_from`` keeps the packed sizes from shrinking, so a sweep
+compiles a handful of times, not once per run, seed or generation.
+
+    batch = NEATBatch([NEAT(config_50), NEAT(config_100)] * 10)   # one NEAT per run
+    states = batch.init(seeds=range(20))
+    states, infos, nets, timing = batch.step(states, device_fn, score_fn)
+    # device_fn(nets) -> outputs with a leading genome axis (traceable), score_fn(outputs) -> (P,) on the host
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxneat.genome import concatenate
+from jaxneat.neat import NEAT, NEATState
+from jaxneat.network import Networks, compile_networks
+
+AXIS = "genomes"
+
+
+class BatchNetworks(NamedTuple):
+    """The compiled genomes of every run: ``nets`` (the sharded device arrays, D * shard genomes), the run
+    slices ``offsets`` (R + 1,) into its genome axis, and ``floor``, one shard's ``Networks`` (what
+    ``grow_from`` of the next generation reads)."""
+
+    nets: Networks
+    offsets: np.ndarray
+    floor: Networks
+
+
+class NEATBatch:
+    """R independent NEAT runs (one ``NEAT`` per run; the same object may serve several runs) evaluated
+    together. ``devices`` default to ``jax.devices()``: the genome axis is sharded over all of them."""
+
+    def __init__(self, neats: Sequence[NEAT], devices: Sequence | None = None):
+        self.neats = tuple(neats)
+        if not self.neats or not all(isinstance(n, NEAT) for n in self.neats):
+            raise TypeError("neats: expected a non-empty sequence of NEAT instances")
+        layouts = {(n.config.num_inputs, n.config.num_outputs, n.config.bias_node) for n in self.neats}
+        if len(layouts) != 1:
+            raise ValueError(f"neats: every run must share num_inputs, num_outputs and bias_node; got "
+                             f"{sorted(layouts)}")
+        self.activations = tuple(sorted({a for n in self.neats for a in n.activations}))
+        self.devices = tuple(jax.devices() if devices is None else devices)
+        self.mesh = Mesh(np.array(self.devices), (AXIS,))
+        self.sharding = NamedSharding(self.mesh, PartitionSpec(AXIS))
+        self._evaluators: dict[Callable, Callable] = {}
+
+    @property
+    def size(self) -> int:
+        """R, the number of runs."""
+        return len(self.neats)
+
+    def init(self, seeds: Sequence[int]) -> tuple[NEATState, ...]:
+        """The initial state of every run: ``neats[i].init(seeds[i])``."""
+        seeds = list(seeds)
+        if len(seeds) != self.size:
+            raise ValueError(f"seeds: expected {self.size} seeds (one per run), got {len(seeds)}")
+        return tuple(neat.init(int(seed)) for neat, seed in zip(self.neats, seeds))
+
+    def networks(self, states: Sequence[NEATState], grow_from: BatchNetworks | None = None) -> BatchNetworks:
+        """Compile every run's population into one sharded ``Networks`` (module docstring, step 1)."""
+        states = self._check_states(states)
+        sizes = np.array([s.population.size for s in states])
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        combined = concatenate([s.population for s in states])
+        D = len(self.devices)
+        shard = -(-int(offsets[-1]) // D)
+        rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
+        parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in range(D)]
+        floor = None if grow_from is None else grow_from.floor
+        compiled = []
+        for part in parts:  # each grows from the last: the last shard has every shard's largest sizes
+            floor = compile_networks(part, activations=self.activations, grow_from=floor)
+            compiled.append(floor)
+        sizes_of = lambda nets: (nets.levels, nets.list_sizes)
+        compiled = [nets if sizes_of(nets) == sizes_of(floor) else
+                    compile_networks(part, activations=self.activations, grow_from=floor)
+                    for part, nets in zip(parts, compiled)]
+        return BatchNetworks(self._assemble(compiled), offsets, floor)
+
+    def _assemble(self, shards: list[Networks]) -> Networks:
+        """One ``Networks`` of D shards, shard d on device d (the genome axis sharded over the mesh)."""
+        devices = list(self.mesh.devices.flat)
+
+        def leaf(*arrays):
+            shape = (len(arrays) * arrays[0].shape[0],) + arrays[0].shape[1:]
+            local = [jax.device_put(a, device) for a, device in zip(arrays, devices)]
+            return jax.make_array_from_single_device_arrays(shape, self.sharding, local)
+
+        return jax.tree.map(leaf, *shards)
+
+    def evaluator(self, device_fn: Callable) -> Callable:
+        """The jitted, sharded call ``nets -> device_fn(nets)`` over all shards (cached per function: pass
+        the same function object every generation)."""
+        if device_fn not in self._evaluators:
+            def checked(nets):
+                out = device_fn(nets)
+                for leaf in jax.tree.leaves(out):
+                    if jnp.ndim(leaf) == 0 or jnp.shape(leaf)[0] != nets.size:
+                        raise ValueError(f"device_fn: every output must have the leading genome axis ({nets.size} "
+                                         f"genomes per shard), got shape {jnp.shape(leaf)}")
+                return out
+
+            spec = PartitionSpec(AXIS)
+            # check_vma off: device functions are written for one device (e.g. a scan whose carry starts
+            # from a constant), and every output is per genome, concatenated over the shards.
+            mapped = jax.shard_map(checked, mesh=self.mesh, in_specs=(spec,), out_specs=spec, check_vma=False)
+            self._evaluators[device_fn] = jax.jit(mapped)
+        return self._evaluators[device_fn]
+
+    def evaluate(self, device_fn: Callable, nets: BatchNetworks) -> list:
+        """Every run's slice of one call of ``device_fn`` (host NumPy arrays, leading axis P_r).
+
+        ``device_fn(nets)`` maps one shard's ``Networks`` (P genomes) to an array (or pytree of arrays) with
+        the leading genome axis P, e.g. ``forward_population(nets, x)`` or a fitness (P,); it must be
+        traceable (JAX operations only): it runs inside ``jax.shard_map``, once per device.
+        """
+        out = jax.device_get(self.evaluator(device_fn)(nets.nets))
+        return [jax.tree.map(lambda leaf: leaf[a:b], out) for a, b in zip(nets.offsets[:-1], nets.offsets[1:])]
+
+    def tell(self, states: Sequence[NEATState], fitness: Sequence, eval_seconds: float | None = None):
+        """Every run's ``tell`` on its own fitness; ``eval_seconds`` (of the shared evaluation) is split among
+        the runs in proportion to their genomes. Returns (states, infos)."""
+        states = self._check_states(states)
+        if len(fitness) != self.size:
+            raise ValueError(f"fitness: expected {self.size} arrays (one per run), got {len(fitness)}")
+        total = sum(s.population.size for s in states)
+        out = [neat.tell(state, f, None if eval_seconds is None else eval_seconds * state.population.size / total)
+               for neat, state, f in zip(self.neats, states, fitness)]
+        return tuple(s for s, _ in out), [info for _, info in out]
+
+    def step(self, states: Sequence[NEATState], device_fn: Callable, score_fn: Callable | None = None,
+             grow_from: BatchNetworks | None = None):
+        """One generation of every run: compile, evaluate in one call, tell each run.
+
+        The fitness of run r is ``score_fn(outputs_r)`` (host, NumPy) of its slice of ``device_fn``'s
+        outputs, or that slice itself without ``score_fn``. Finishing the fitness on the host keeps it exact
+        whatever genomes a run is batched with: XLA may reduce a fused loss in a different order for another
+        population size, while every genome's network outputs are the same. Returns (states, infos, nets,
+        timing), timing = {"compile_s", "eval_s", "reproduction_s"}: host compile, device evaluation with
+        the scoring, and all runs' ``tell``."""
+        start = time.perf_counter()
+        nets = self.networks(states, grow_from)
+        compiled = time.perf_counter()
+        outputs = self.evaluate(device_fn, nets)
+        fitness = outputs if score_fn is None else [score_fn(o) for o in outputs]
+        evaluated = time.perf_counter()
+        states, infos = self.tell(states, fitness, eval_seconds=evaluated - start)
+        timing = {"compile_s": compiled - start, "eval_s": evaluated - compiled,
+                  "reproduction_s": time.perf_counter() - evaluated}
+        return states, infos, nets, timing
+
+    def run(self, device_fn: Callable, generations: int, seeds: Sequence[int] | None = None,
+            states: Sequence[NEATState] | None = None, score_fn: Callable | None = None,
+            on_generation: Callable | None = None):
+        """Evolve every run for ``generations`` generations from ``init(seeds)`` (or from ``states``);
+        ``on_generation(states, infos, timing)`` is called after each. Returns the final states."""
+        if (seeds is None) == (states is None):
+            raise ValueError("run: pass exactly one of seeds and states")
+        states = self.init(seeds) if states is None else self._check_states(states)
+        nets = None
+        for _ in range(generations):
+            states, infos, nets, timing = self.step(states, device_fn, score_fn, grow_from=nets)
+            if on_generation is not None:
+                on_generation(states, infos, timing)
+        return states
+
+    def _check_states(self, states) -> tuple[NEATState, ...]:
+        states = tuple(states)
+        if len(states) != self.size:
+            raise ValueError(f"states: expected {self.size} states (one per run), got {len(states)}")
+        return states

@@ -1,0 +1,148 @@
+"""Batched independent NEAT runs (jaxneat.batch): a batched run equals the same runs alone, the evaluator
+compiles only for new shapes, the sharded call over 4 (host) devices equals one device, bad input errors."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxneat import NEAT, NEATConfig, forward_population
+from jaxneat.batch import NEATBatch
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+RNG = np.random.default_rng(0)
+X = jnp.asarray(RNG.uniform(-1, 1, (12, 2)), jnp.float32)
+Y = RNG.uniform(0, 1, (12, 3))
+
+
+def outputs(nets):
+    return forward_population(nets, X)
+
+
+def score(out):
+    return 1.0 / (1.0 + np.square(np.asarray(out, np.float64) - Y).reshape(len(out), -1).mean(axis=1))
+
+
+def neat(pop_size):
+    """Frequent structural mutation, so that three generations already change the topologies."""
+    return NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=3, pop_size=pop_size, node_add_prob=0.3,
+                                  conn_add_prob=0.4))
+
+
+def assert_same_state(a, b):
+    for name, x in a.population.arrays().items():
+        assert np.array_equal(x, getattr(b.population, name)), name
+    assert np.array_equal(a.member_species, b.member_species)
+    assert a.rng_state == b.rng_state and a.innovation == b.innovation and a.best_genome == b.best_genome
+    strip = lambda history: [{k: v for k, v in h.items() if not k.endswith("_seconds")} for h in history]
+    assert strip(a.history) == strip(b.history)
+
+
+def test_a_batched_sweep_equals_its_runs_alone():
+    """2 sizes x 2 seeds x 3 generations in one batch: every run ends in exactly the state it reaches alone."""
+    small, large = neat(20), neat(33)
+    plan = [(small, 0), (small, 1), (large, 0), (large, 1)]
+    batch = NEATBatch([n for n, _ in plan])
+    together = batch.run(outputs, 3, seeds=[s for _, s in plan], score_fn=score)
+    alone_outputs = jax.jit(outputs)
+    for (n, seed), state in zip(plan, together):
+        alone = n.run(lambda nets: score(np.asarray(alone_outputs(nets))), 3, seed=seed, reporters=[])
+        assert_same_state(alone.state, state)
+    assert together[0].population.hidden_count().sum() + together[2].population.hidden_count().sum() > 0
+    # The runs differ from each other: a mix-up of the slices could not pass.
+    assert not np.array_equal(together[0].population.conn_weight, together[1].population.conn_weight)
+
+
+def test_the_evaluator_compiles_only_for_new_shapes():
+    traces = []
+    listener = lambda name, *args, **kwargs: traces.append(name) if name.endswith("jaxpr_trace_duration") else None
+    device_fn = lambda nets: jnp.sum(forward_population(nets, X), axis=(1, 2))  # its own, never compiled before
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        n = neat(24)
+        batch = NEATBatch([n, n, n])
+        seen, compiling = set(), 0
+        for seeds in ([0, 1, 2], [3, 4, 5]):
+            states, nets = batch.init(seeds), None
+            for _ in range(8):
+                nets = batch.networks(states, grow_from=nets)
+                leaves, tree = jax.tree_util.tree_flatten(nets.nets)
+                signature = (tree, tuple((leaf.shape, leaf.dtype) for leaf in leaves))
+                before = len(traces)
+                fitness = batch.evaluate(device_fn, nets)
+                traced = len(traces) > before
+                assert traced == (signature not in seen)
+                compiling += traced
+                seen.add(signature)
+                states, _ = batch.tell(states, [f - f.min() for f in fitness])
+        assert compiling == len(seen) < 8  # 16 generations of 3 runs, a handful of shape buckets
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
+SHARDED = textwrap.dedent("""
+    import json, os
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    import jax, jax.numpy as jnp, numpy as np
+    from jaxneat import NEAT, NEATConfig, forward_population
+    from jaxneat.batch import NEATBatch
+
+    # 10 samples, as the Position-Activation set: XLA's CPU dot takes one kernel for every population size
+    # here (for fewer than 9 samples, small products take another, which can differ in the last bit)
+    x = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (10, 2)), jnp.float32)
+    outputs = lambda nets: forward_population(nets, x)
+    neats = [NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=3, pop_size=size, node_add_prob=0.3,
+                                    conn_add_prob=0.4)) for size in (21, 30)]
+    states = []
+    for n, seed in zip(neats, (0, 1)):  # evolved a little, so the shards hold different topologies
+        state = n.init(seed)
+        for _ in range(5):
+            out = np.asarray(jax.jit(outputs)(n.networks(state)))
+            state, _ = n.tell(state, 1 / (1 + np.square(out - 0.3).sum(axis=(1, 2))))
+        states.append(state)
+    results = {}
+    for name, devices in (("four", jax.devices()), ("one", jax.devices()[:1])):
+        batch = NEATBatch(neats, devices=devices)
+        nets = batch.networks(states)
+        results[name] = {"outputs": [o.tolist() for o in batch.evaluate(outputs, nets)],
+                         "devices": len(nets.nets.conn_weight.sharding.device_set),
+                         "genomes": nets.nets.size}
+    print(json.dumps(results))
+""")
+
+
+def test_the_sharded_call_over_four_devices_equals_one_device():
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    results = json.loads(done.stdout.strip().splitlines()[-1])
+    four, one = results["four"], results["one"]
+    assert four["devices"] == 4 and one["devices"] == 1
+    assert four["genomes"] == 52 and one["genomes"] == 51  # 51 genomes padded to a multiple of 4
+    assert [np.shape(o) for o in four["outputs"]] == [(21, 10, 3), (30, 10, 3)]
+    assert four["outputs"] == one["outputs"]
+
+
+def test_bad_input_is_an_error():
+    with pytest.raises(ValueError, match="share num_inputs"):
+        NEATBatch([neat(10), NEAT(NEATConfig.preset("paper", num_inputs=3, num_outputs=3, pop_size=10))])
+    with pytest.raises(TypeError, match="NEAT instances"):
+        NEATBatch([])
+    batch = NEATBatch([neat(10), neat(12)])
+    with pytest.raises(ValueError, match="expected 2 seeds"):
+        batch.init([0])
+    states = batch.init([0, 1])
+    with pytest.raises(ValueError, match="expected 2 arrays"):
+        batch.tell(states, [np.zeros(10)])
+    with pytest.raises(ValueError, match="leading genome axis"):
+        batch.evaluate(lambda nets: jnp.sum(nets.conn_weight), batch.networks(states))
+    with pytest.raises(ValueError, match="exactly one of seeds and states"):
+        batch.run(outputs, 1)
