@@ -123,7 +123,7 @@ class TrainResult(NamedTuple):
     validation_loss: jax.Array  # best validation loss
     best_step: jax.Array  # step of the kept parameters (0: the initial ones)
     steps_run: jax.Array  # steps with updates before early stopping
-    loss_curve: jax.Array  # (max_steps,) training-split loss before each step
+    loss_curve: jax.Array  # (max_steps,) training-split loss before each step (NaN after stopping)
 
 
 @functools.partial(jax.jit, static_argnames=("training",))
@@ -136,31 +136,31 @@ def train_mlp(key, x_train, y_train, w_train, x_val, y_val, w_val, training: MLP
     n = x_train.shape[0]
     batch = training.batch_size if 0 < training.batch_size < n else 0
 
-    def step(carry, index):
-        params, opt_state, best, best_val, best_step, since, running = carry
+    def step(carry):
+        index, params, opt_state, best, best_val, best_step, since, running, curve = carry
         if batch:
             rows = jax.random.choice(jax.random.fold_in(batch_key, index), n, (batch,), replace=False)
-            value, grads = jax.value_and_grad(loss)(params, x_train[rows], y_train[rows], w_train[rows])
+            grads = jax.grad(loss)(params, x_train[rows], y_train[rows], w_train[rows])
             value = loss(params, x_train, y_train, w_train)
         else:
             value, grads = jax.value_and_grad(loss)(params, x_train, y_train, w_train)
         updates, new_opt_state = optimizer.update(grads, opt_state, params)
-        new_params = optax.apply_updates(params, updates)
-        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(running, a, b), new, old)
-        params, opt_state = keep(new_params, params), keep(new_opt_state, opt_state)
+        params = optax.apply_updates(params, updates)
         val = loss(params, x_val, y_val, w_val)
-        better = running & (val < best_val)
+        better = val < best_val
         best = jax.tree.map(lambda a, b: jnp.where(better, a, b), params, best)
         best_step = jnp.where(better, index + 1, best_step)
         best_val = jnp.where(better, val, best_val)
-        since = jnp.where(better, 0, since + running)
-        return (params, opt_state, best, best_val, best_step, since, running & (since < training.patience)), value
+        since = jnp.where(better, 0, since + 1)
+        return (index + 1, params, new_opt_state, best, best_val, best_step, since, since < training.patience,
+                curve.at[index].set(value))
 
+    # A while loop, so a batch of seeds (vmapped: until every seed has stopped) does no work after stopping.
     initial_val = loss(params, x_val, y_val, w_val)
-    carry = (params, optimizer.init(params), params, initial_val, jnp.int32(0), jnp.int32(0), jnp.bool_(True))
-    carry, curve = jax.lax.scan(step, carry, jnp.arange(training.max_steps))
-    _, _, best, best_val, best_step, since, running = carry
-    steps_run = jnp.where(running, training.max_steps, best_step + training.patience)
+    carry = (jnp.int32(0), params, optimizer.init(params), params, initial_val, jnp.int32(0), jnp.int32(0),
+             jnp.bool_(True), jnp.full(training.max_steps, jnp.nan, jnp.float32))
+    carry = jax.lax.while_loop(lambda c: c[7] & (c[0] < training.max_steps), step, carry)
+    steps_run, _, _, best, best_val, best_step, _, _, curve = carry
     return TrainResult(best, loss(best, x_train, y_train, w_train), best_val, best_step, steps_run, curve)
 
 

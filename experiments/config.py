@@ -673,6 +673,7 @@ class ReachConfig(ExperimentConfig):
 # kind -> (schema "module:Class", runner "module:function"), imported on use
 EXPERIMENTS = {
     "reach": ("experiments.config:ReachConfig", "experiments.runner:run_reach"),
+    "claims": ("experiments.claims:ClaimsConfig", "experiments.claims:run_claims"),
 }
 
 

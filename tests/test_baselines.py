@@ -45,8 +45,8 @@ def test_early_stopping_stops_updates_after_patience():
     training = baselines.MLPTraining(hidden=(32, 32), learning_rate=0.05, max_steps=400, patience=20)
     result = baselines.train_mlp(jax.random.PRNGKey(0), *_split(x, y, 0), training)
     assert int(result.steps_run) == int(result.best_step) + 20 < 400
-    curve = np.asarray(result.loss_curve)
-    assert np.all(curve[int(result.steps_run) + 1:] == curve[int(result.steps_run) + 1])
+    curve, steps = np.asarray(result.loss_curve), int(result.steps_run)
+    assert np.all(np.isfinite(curve[:steps])) and np.all(np.isnan(curve[steps:]))
 
 
 def test_prediction_fitness_is_the_neat_regression_fitness():
