@@ -83,7 +83,7 @@ class ClaimsDataConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ClaimsMLPConfig:
-    hidden: tuple[str, ...] = option(["8", "32x32", "128x128"], "MLP hidden layers, e.g. '32x32' (tanh)")
+    hidden: tuple[str, ...] = option(["8", "32x32", "64x64"], "MLP hidden layers, e.g. '32x32' (tanh)")
     learning_rate: float = option(0.01, "Adam learning rate", low=0.0, low_open=True)
     max_steps: int = option(1500, "Adam steps at most", low=1)
     patience: int = option(150, "early stopping: steps without a better validation loss", low=1)
