@@ -674,6 +674,7 @@ class ReachConfig(ExperimentConfig):
 EXPERIMENTS = {
     "reach": ("experiments.config:ReachConfig", "experiments.runner:run_reach"),
     "claims": ("experiments.claims:ClaimsConfig", "experiments.claims:run_claims"),
+    "table1": ("experiments.sweep:Table1Config", "experiments.sweep:run_table1"),
 }
 
 

@@ -208,7 +208,7 @@ def test_list_shows_every_shipped_config_with_kind_and_description():
     assert status == 0 and len(lines) == len(cli.shipped_configs())
     for line, path in zip(lines, cli.shipped_configs()):
         config = schema.parse_text(path.read_text())
-        assert line.split()[:2] == [path.stem, "reach"] and line.endswith(config.description)
+        assert line.split()[:2] == [path.stem, config.experiment] and line.endswith(config.description)
 
 
 def test_config_doc_prints_the_key_table():
@@ -218,7 +218,8 @@ def test_config_doc_prints_the_key_table():
 
 def test_run_errors_are_one_line_with_status_2(smoke, tmp_path):
     status, _, err = run_cli("run", "nonexistent")
-    assert status == 2 and "no shipped config of that name (shipped: paper, quick, smoke)" in err
+    shipped = ", ".join(path.stem for path in cli.shipped_configs())
+    assert status == 2 and f"no shipped config of that name (shipped: {shipped})" in err
     status, _, err = run_cli("run", "smoke", "--out", smoke[0])
     assert status == 2 and "exists and is not empty: pass --resume" in err
     status, _, err = run_cli("run", "smoke", "--out", tmp_path / "new", "--resume")

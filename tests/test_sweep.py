@@ -1,0 +1,133 @@
+"""Table I (experiments.sweep): the statistics against t-table values, the table writer on a synthetic result,
+a small batched sweep equal to its runs alone, the config schema, and a tiny run resumed bit for bit."""
+
+import json
+import math
+import pathlib
+
+import jax
+import numpy as np
+import pytest
+
+from experiments import config as schema
+from experiments import runner, sweep
+from experiments.datasets import Dataset
+from jaxneat import NEAT
+from jaxneat.batch import NEATBatch
+
+CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs"
+
+
+@pytest.mark.parametrize("probability, df, expected", [
+    (0.975, 1, 12.7062), (0.975, 4, 2.7764), (0.975, 9, 2.2622), (0.975, 29, 2.0452), (0.95, 4, 2.1318),
+])
+def test_t_quantile_matches_the_t_table(probability, df, expected):
+    assert sweep.t_quantile(probability, df) == pytest.approx(expected, abs=1e-4)
+
+
+def test_mean_ci_is_the_t_interval():
+    stats = sweep.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert stats["mean"] == 3.0 and stats["n"] == 5
+    assert stats["ci"] == pytest.approx(2.7764 * math.sqrt(2.5) / math.sqrt(5), abs=1e-4)
+    assert math.isnan(sweep.mean_ci([4.0])["ci"])
+
+
+def synthetic_history(peak_generation, peak, hidden, generations=10):
+    best = [peak * min(g, peak_generation) / peak_generation for g in range(generations)]
+    return [{"best_fitness": b, "mean_hidden_nodes": hidden + g / 10, "best_hidden_nodes": 2}
+            for g, b in enumerate(best)]
+
+
+def test_run_summary_and_the_table_writer_on_a_synthetic_result():
+    history = synthetic_history(4, 0.8, 3.0)
+    history[6]["best_fitness"] = 0.8005  # within the tolerance: the first peak stays at generation 4
+    assert sweep.run_summary(history, 0.001) == {"first_peak_generation": 4, "max_fitness": 0.8005,
+                                                 "mean_hidden_nodes": 3.9, "best_hidden_nodes": 2}
+    assert sweep.run_summary(history, 0.0)["first_peak_generation"] == 6
+    runs = {50: [sweep.run_summary(synthetic_history(g, p, h), 0.0) for g, p, h in ((2, 0.5, 1.0), (4, 0.7, 3.0))],
+            70: [sweep.run_summary(synthetic_history(5, 0.9, 2.0), 0.0)]}
+    rows = sweep.size_rows(runs)
+    first = rows[0]
+    assert first["size"] == 50 and first["seeds"] == 2
+    assert first["max_fitness"]["mean"] == pytest.approx(0.6)
+    assert first["max_fitness"]["ci95"] == pytest.approx(12.7062 * 0.1, abs=1e-3)  # std 0.1414 / sqrt(2)
+    assert first["first_peak_generation"]["mean"] == 3.0
+    assert first["paper"] == {"first_peak_generation": 23, "max_fitness": 0.838, "mean_hidden_nodes": 4.22}
+    assert rows[1]["paper"] is None
+    text = sweep.table_markdown(rows, 10, 0.0)
+    lines = [line for line in text.splitlines() if line.startswith("| 50 ") or line.startswith("| 70 ")]
+    assert lines[0] == ("| 50 | 2 | 3.0 ± 12.7 | 23 | 0.600 ± 1.271 | 0.838 | 2.90 ± 12.71 | 4.22 | 2.00 ± 0.00 |")
+    assert lines[1] == "| 70 | 1 | 5.0 ± n/a | – | 0.900 ± n/a | – | 2.90 ± n/a | – | 2.00 ± n/a |"
+    json.dumps(rows)  # metrics.json holds them
+
+
+def test_a_small_batched_sweep_equals_its_runs_alone():
+    """2 sizes x 2 seeds x 3 generations of the table1 setting, batched and each run alone."""
+    rng = np.random.default_rng(3)
+    dataset = Dataset(rng.uniform(-0.5, 0.6, (10, 2)).astype(np.float32),
+                      rng.uniform(0.05, 0.2, (10, 9)).astype(np.float32), {})
+    task = sweep.PositionActivationTask(dataset)
+    config = sweep.Table1Config(sizes=(16, 24), seeds=2, generations=3)
+    plan = sweep.run_plan(config)
+    assert plan == [(16, 0), (16, 1), (24, 0), (24, 1)]
+    neats = {size: NEAT(config.neat_config(size)) for size in config.sizes}
+    batch = NEATBatch([neats[size] for size, _ in plan])
+    together = batch.run(task.outputs, 3, seeds=[seed for _, seed in plan], score_fn=task.score)
+    outputs = jax.jit(task.outputs)
+    for (size, seed), state in zip(plan, together):
+        alone = neats[size].run(lambda nets: task.score(np.asarray(outputs(nets))), 3, seed=seed, reporters=[])
+        for name, value in alone.state.population.arrays().items():
+            assert np.array_equal(value, getattr(state.population, name)), (size, seed, name)
+        assert [h["best_fitness"] for h in alone.history] == [h["best_fitness"] for h in state.history]
+        assert 0.0 < state.history[-1]["best_fitness"] < 1.0
+
+
+def test_the_table1_config_is_validated():
+    shipped = schema.parse_text((CONFIGS / "table1.toml").read_text())
+    assert isinstance(shipped, sweep.Table1Config)
+    assert (shipped.sizes, shipped.generations) == ((50, 100, 150, 200, 300, 500), 150) and shipped.seeds >= 10
+    with pytest.raises(schema.ConfigError, match=r"^generatons: unknown key \(did you mean generations\?\)"):
+        schema.parse({"experiment": "table1", "generatons": 5})
+    with pytest.raises(schema.ConfigError, match=r"^dataset.n_target: unknown key"):
+        schema.parse({"experiment": "table1", "dataset": {"n_target": 5}})
+    with pytest.raises(schema.ConfigError, match=r"^neat.pop_size: set by sizes"):
+        schema.parse({"experiment": "table1", "neat": {"pop_size": 5}})
+    with pytest.raises(schema.ConfigError, match=r"^sizes: must be distinct"):
+        schema.parse({"experiment": "table1", "sizes": [50, 50]})
+    with pytest.raises(schema.ConfigError, match=r"^neat.weight_mutate_rat"):
+        schema.parse({"experiment": "table1", "neat": {"weight_mutate_rat": 0.5}})
+
+
+TINY = """experiment = "table1"
+description = "tiny"
+sizes = [12, 16]
+seeds = 2
+generations = 4
+[run]
+checkpoint_every = 2
+[dataset]
+n_targets = 4
+iterations = 100
+[figures]
+enabled = false
+"""
+
+
+def test_a_tiny_table1_run_resumes_bit_for_bit(tmp_path):
+    config = schema.parse_text(TINY)
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    for folder in (whole, parts):
+        runner.prepare(folder, config, config_name="tiny", source="test", source_text=TINY)
+    runner.run(whole, echo=lambda line: None)
+    lines = []
+    with pytest.raises(runner.Interrupted):
+        runner.run(parts, echo=lines.append, stop_after_generations=3)  # after generation 3: checkpoint at 2
+    runner.prepare(parts, config, config_name="tiny", source="test", source_text=TINY, resume=True)
+    runner.run(parts, echo=lines.append)
+    assert any("resumed from checkpoints/gen0002 at generation 2" in line for line in lines)
+    assert sum("[table1] gen " in line for line in lines) == 3 + 2  # one line per generation
+    assert runner.read_json(whole / "history.json") == runner.read_json(parts / "history.json")
+    metrics = runner.read_json(parts / "metrics.json")
+    assert metrics["complete"] and [row["size"] for row in metrics["table1"]["rows"]] == [12, 16]
+    assert (parts / "table1.md").read_text() == (whole / "table1.md").read_text()
+    assert sorted(p.name for p in (parts / "checkpoints").iterdir()) == ["gen0004", "latest.json"]
