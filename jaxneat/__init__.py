@@ -7,6 +7,7 @@
 """
 
 from jaxneat.activations import ACTIVATION_NAMES, activation_index
+from jaxneat.batch import BatchNetworks, NEATBatch
 from jaxneat.checkpoint import load_checkpoint, save_checkpoint
 from jaxneat.config import PRESETS, ConfigError, NEATConfig
 from jaxneat.draw import draw
@@ -24,6 +25,7 @@ from jaxneat.species import SpeciesSet, compatibility
 
 __all__ = [
     "ACTIVATION_NAMES", "activation_index",
+    "BatchNetworks", "NEATBatch",
     "load_checkpoint", "save_checkpoint",
     "PRESETS", "ConfigError", "NEATConfig",
     "draw",
