@@ -234,7 +234,7 @@ class NEAT:
             eval_seconds = time.perf_counter() - start
             refine_info = None
             if refine.is_due(self.config, state.generation):
-                state, fitness, refine_info = refine.refine(self, state, fitness, refinement, fitness_fn)
+                state, fitness, refine_info = refine.refine(self, state, fitness, refinement, fitness_fn, nets)
             state, info = self.tell(state, fitness, eval_seconds=eval_seconds, refine_info=refine_info)
             for reporter in reporters:
                 reporter.generation(self, state, info)

@@ -26,8 +26,11 @@ Use ``NEAT.run(fitness_fn, generations, refinement=Refinement(loss_fn, data))``,
 ``neat.tell(state, fitness, refine_info=info)`` (``tell`` refuses a generation that is due for refinement
 without one, so a config asking for refinement is never silently ignored).
 The refined genomes are compiled as a sub-population padded to a power of two (at least 8) by repeating
-the first, grown from the last sub-population of the same size and capacities (``compile_networks``'s
-``grow_from``: shapes only grow), so the jitted Adam loop compiles once per size bucket, not per call.
+the first, and the loss sees them without the population-wide packed lists (``strip``): it evaluates each
+genome with ``jaxneat.network.forward`` (``forward_all``), so the compiled Adam loop depends only on the batch
+size, the capacities and the depth levels (grown from the last batch of the same size and capacities), and
+compiles a few times per run rather than per call. The refined fitness is scored on the generation's own
+compiled population with the refined parameters swapped in (no new compilation).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ import numpy as np
 import optax
 
 from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, next_pow2
-from jaxneat.network import compile_networks, population_loss, with_parameters
+from jaxneat.network import Networks, compile_networks, forward, with_parameters
 
 MIN_BATCH = 8
 # (batch size, node capacity, conn capacity, activations) -> the last compiled sub-population: compiled
@@ -56,23 +59,30 @@ _LAST_COMPILED: dict = {}
 class Refinement:
     """What refinement trains on: ``loss_fn(nets, data) -> (P,)`` per-genome loss, differentiable in
     ``nets.conn_weight`` / ``nets.node_bias`` (a module-level function: it is static in the jitted loop),
-    and ``data``, a pytree of arrays (traced). ``weighted_mse`` with ``(x, y, w)`` is the regression loss."""
+    and ``data``, a pytree of arrays (traced). ``nets`` come without packed lists (``strip``): evaluate
+    them with ``forward_all``. ``weighted_mse`` with ``(x, y, w)`` is the regression loss."""
 
     loss_fn: Callable
     data: Any
 
 
-def _weighted_square_error(prediction, target_and_weight):
-    target, weight = target_and_weight
-    return weight * jnp.sum(jnp.square(prediction - target))
+def strip(nets: Networks) -> Networks:
+    """``nets`` without the packed lists of ``forward_population`` (``forward`` does not use them), so
+    their sizes do not enter the compiled code's identity."""
+    return dataclasses.replace(nets, packed=None, list_sizes=(0, 0, 0, 0))
 
 
-def weighted_mse(nets, data, chunk_size: int = 1024):
+def forward_all(nets: Networks, x) -> jax.Array:
+    """Every genome of ``nets`` on x (S, I): (P, S, O), through ``jaxneat.network.forward``."""
+    return jax.vmap(forward, in_axes=(0, None))(nets, x)
+
+
+def weighted_mse(nets, data):
     """Per-genome weighted mean squared error (P,): data = (x (S, I), y (S, O), w (S,)),
     sum_s w_s ||net(x_s) - y_s||^2 / (O sum_s w_s)."""
     x, y, w = data
-    total = population_loss(nets, x, (y, w), _weighted_square_error, chunk_size=chunk_size)
-    return total / (jnp.sum(w) * y.shape[-1])
+    error = jnp.sum(jnp.square(forward_all(nets, x) - y), axis=-1)
+    return error @ w / (jnp.sum(w) * y.shape[-1])
 
 
 def regression_refinement(x, y, weights=None) -> Refinement:
@@ -135,11 +145,10 @@ def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weigh
     return params[0], params[1], before, losses(params)
 
 
-def refine_population(population: Population, config, activations, refinement: Refinement, fitness_fn=None):
+def refine_population(population: Population, config, activations, refinement: Refinement):
     """Refine every genome of ``population`` (``config``'s refine_* keys, ``activations`` as the run's
     ``NEAT.activations``). Returns a dict of host arrays over its P genomes: conn_weight (P, C), node_bias
-    (P, N), loss_before, loss_after (P,) and, if ``fitness_fn`` is given, fitness (P,) of the refined
-    networks. Nothing is accepted or rejected here (``refine`` does that)."""
+    (P, N), loss_before, loss_after (P,). Nothing is accepted or rejected here (``refine`` does that)."""
     n = population.size
     padded = max(MIN_BATCH, next_pow2(n))
     batch = population.take(np.r_[np.arange(n), np.zeros(padded - n, np.int64)])
@@ -148,24 +157,22 @@ def refine_population(population: Population, config, activations, refinement: R
     _LAST_COMPILED[key] = nets
     conn_mask, node_mask = gradient_masks(batch, config.refine_biases)
     weight, bias, before, after = _adam(
-        nets, jnp.asarray(conn_mask), jnp.asarray(node_mask), refinement.data, refinement.loss_fn,
+        strip(nets), jnp.asarray(conn_mask), jnp.asarray(node_mask), refinement.data, refinement.loss_fn,
         int(config.refine_steps), jnp.float32(config.refine_learning_rate),
         jnp.array([config.weight_min_value, config.weight_max_value], jnp.float32),
         jnp.array([config.bias_min_value, config.bias_max_value], jnp.float32))
-    out = {"conn_weight": np.asarray(weight)[:n], "node_bias": np.asarray(bias)[:n],
-           "loss_before": np.asarray(before, np.float64)[:n], "loss_after": np.asarray(after, np.float64)[:n]}
-    if fitness_fn is not None:
-        out["fitness"] = np.asarray(fitness_fn(with_parameters(nets, weight, bias)), np.float64)[:n]
-    return out
+    return {"conn_weight": np.asarray(weight)[:n], "node_bias": np.asarray(bias)[:n],
+            "loss_before": np.asarray(before, np.float64)[:n], "loss_after": np.asarray(after, np.float64)[:n]}
 
 
-def refine(neat, state, fitness, refinement: Refinement, fitness_fn: Callable):
+def refine(neat, state, fitness, refinement: Refinement, fitness_fn: Callable, nets: Networks | None = None):
     """Refine the ``refine_top`` best genomes of every species of ``state`` (evaluated as ``fitness``).
 
     Returns ``(state, fitness, info)``: in Lamarckian mode the state's population carries the accepted
     refined parameters; the fitness (a copy) holds the refined fitness of every accepted genome; ``info``
     (for ``NEAT.tell(..., refine_info=info)``) counts refined / accepted genomes and times the refinement.
-    ``fitness_fn(nets) -> (P,)`` is the evolution's fitness (it scores the refined networks).
+    ``fitness_fn(nets) -> (P,)`` is the evolution's fitness: it scores ``nets`` (the population's compiled
+    networks, as just evaluated; compiled here if None) with the refined parameters swapped in.
     """
     from jaxneat.neat import replace_parameters  # neat.run calls refine: imported on use
 
@@ -173,7 +180,11 @@ def refine(neat, state, fitness, refinement: Refinement, fitness_fn: Callable):
     c = neat.config
     fitness = np.array(fitness, np.float64)
     chosen = select(state.member_species, fitness, c.refine_top)
-    result = refine_population(state.population.take(chosen), c, neat.activations, refinement, fitness_fn)
+    result = refine_population(state.population.take(chosen), c, neat.activations, refinement)
+    nets = neat.networks(state) if nets is None else nets
+    weight, bias = np.array(nets.conn_weight), np.array(nets.node_bias)
+    weight[chosen], bias[chosen] = result["conn_weight"], result["node_bias"]
+    result["fitness"] = np.asarray(fitness_fn(with_parameters(nets, weight, bias)), np.float64)[chosen]
     finite = (np.isfinite(result["fitness"]) & np.all(np.isfinite(result["conn_weight"]), axis=1)
               & np.all(np.isfinite(result["node_bias"]), axis=1))
     accepted = finite & ~(result["fitness"] <= np.where(np.isfinite(fitness[chosen]), fitness[chosen], -np.inf))
@@ -199,8 +210,11 @@ def refine_genome(neat, genome: Genome, refinement: Refinement, fitness_fn: Call
     capacities (default: the genome's, rounded up to powers of two) only decide the compiled shapes: pass
     the run's to reuse its compiled refinement."""
     population = Population.from_genomes([genome], node_capacity, conn_capacity)
-    result = refine_population(population, neat.config, neat.activations, refinement, fitness_fn)
+    result = refine_population(population, neat.config, neat.activations, refinement)
     conn, node = gradient_masks(population, neat.config.refine_biases)
     population.conn_weight[:] = np.where(conn, result["conn_weight"], population.conn_weight)
     population.node_bias[:] = np.where(node, result["node_bias"], population.node_bias)
-    return population.genome(0, fitness=float(result["fitness"][0]) if fitness_fn is not None else genome.fitness)
+    if fitness_fn is None:
+        return population.genome(0, fitness=genome.fitness)
+    fitness = fitness_fn(compile_networks(population, activations=neat.activations))
+    return population.genome(0, fitness=float(np.asarray(fitness)[0]))
