@@ -87,8 +87,10 @@ _TABLE1_NEAT = {k: v for k, v in _neat_table(0, tasks.PA_NEAT_OVERRIDES).items()
 @dataclasses.dataclass(frozen=True)
 class Table1Config(ExperimentConfig):
     experiment: str = option("table1", "experiment kind")
+    seed: int = option(0, "NEAT seed of the first run of every size (the others: seed + 1, seed + 2, ...); "
+                       "--seed sets it", low=0)
     sizes: tuple[int, ...] = option([50, 100, 150, 200, 300, 500], "population sizes (the paper's six)", low=2)
-    seeds: int = option(10, "runs per size, NEAT seeds seed, seed + 1, ...", low=1)
+    seeds: int = option(10, "runs per size", low=1)
     generations: int = option(150, "generations of every run (the paper's 150)", low=1)
     peak_tolerance: float = option(0.001, "first peak: the first generation within this of the run's maximum "
                                    "fitness", low=0.0)
