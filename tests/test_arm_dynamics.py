@@ -393,7 +393,7 @@ def test_grad_of_a_rollout_matches_finite_differences(p64):
         return jnp.sum(jnp.square(ja.endpoint(p64, final) - jnp.array([-0.2, 0.4])))
 
     loss_and_gradient = jax.jit(jax.value_and_grad(hand_distance))
-    excitations = jnp.full((3, 9), 0.15)
+    excitations = jnp.full((3, 9), 0.15, jnp.float64)  # strongly typed, as the perturbed ones: one compile
     _, gradient = loss_and_gradient(excitations)
     direction = jax.random.normal(jax.random.PRNGKey(2), excitations.shape)
     h = 1e-6
