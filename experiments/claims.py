@@ -477,7 +477,7 @@ def markdown(metrics: dict) -> str:
                   "fitness 1 / (1 + NRMSE), mean ± 95 % CI over seeds", "",
                   "| n | method | parameters | training fitness | held-out fitness | wall s per seed |",
                   "|---|---|---|---|---|---|"]
-        for row in sorted(c["rows"], key=lambda r: (r["n"], r["method"])):
+        for row in sorted(c["rows"], key=lambda r: (r["n"], r["method"] == "NEAT", r["parameters"])):
             lines.append(f"| {row['n']} | {row['method']} | {row['parameters']:.0f} | {_ci(row['train_fitness'])} | "
                          f"{_ci(row['test_fitness'])} | {row['wall_s_per_seed']:.2f} |")
         lines.append("")
@@ -495,6 +495,8 @@ def markdown(metrics: dict) -> str:
         rc = metrics["reach"]
         lines += [f"## Closed-loop reaching ({rc['n_targets']} held-out targets, {rc['steps']} steps, held = below "
                   f"{1e3 * rc['tolerance_m']:.0f} mm over the last {rc['hold_steps']} steps)", "",
+                  "per controller: the held rate and the median final error over the targets; mean ± 95 % CI "
+                  "over the seeds' controllers", "",
                   "| controller | held % | median final error mm | diverged reaches |", "|---|---|---|---|"]
         for key, s in rc["results"].items():
             if key == "reference":
