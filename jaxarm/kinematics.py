@@ -7,7 +7,6 @@ with phi = cumulative sum of theta. Positions are in m, in the base frame at the
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from jaxarm._checks import as_array

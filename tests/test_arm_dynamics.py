@@ -15,15 +15,7 @@ from hypothesis import strategies as st
 import jaxarm as ja
 
 
-@pytest.fixture(autouse=True, scope="module")
-def float64_enabled():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
-def p64(float64_enabled):
-    return ja.default_params(jnp.float64)
+pytestmark = pytest.mark.usefixtures("float64_enabled")
 
 
 def rom_grid(p, n, fraction=1.0):

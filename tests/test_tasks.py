@@ -1,6 +1,5 @@
 """NEAT fitness functions (experiments.tasks) against plain NumPy evaluations of known networks."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
