@@ -502,8 +502,22 @@ class AngleActivationFeaturesConfig:
         return sum(BLOCK_SIZES[b] for b in self.inputs)
 
 
+class _Controller:
+    """What both controller tables check: the NEAT table and a non-empty schedule (`check_stage` per stage)."""
+
+    def check(self, path):
+        self.neat_config(path)
+        if not self.stages:
+            raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
+        for i, stage in enumerate(self.stages):
+            self.check_stage(f"{_join(path, 'stages')}.{i}", stage)
+
+    def neat_config(self, path):
+        return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))
+
+
 @dataclasses.dataclass(frozen=True)
-class PositionAngleControllerConfig:
+class PositionAngleControllerConfig(_Controller):
     enabled: bool = option(True, "train this controller (and evaluate the combinations that use it)")
     features: PositionAngleFeaturesConfig = option(
         PositionAngleFeaturesConfig(target_frames=tasks.PA_TARGET_FRAMES), "input/output scaling")
@@ -515,21 +529,15 @@ class PositionAngleControllerConfig:
 
     num_outputs = 3
 
-    def check(self, path):
-        self.neat_config(path)
-        if not self.stages:
-            raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
-        for i, stage in enumerate(self.stages):
-            if stage.fitness != "regression":
-                raise ConfigError(f"{_join(path, 'stages')}.{i}.fitness: the Position-Angle network trains on "
-                                  f"its dataset only ('regression'), got {stage.fitness!r}")
-
-    def neat_config(self, path):
-        return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))
+    @staticmethod
+    def check_stage(where, stage):
+        if stage.fitness != "regression":
+            raise ConfigError(f"{where}.fitness: the Position-Angle network trains on its dataset only "
+                              f"('regression'), got {stage.fitness!r}")
 
 
 @dataclasses.dataclass(frozen=True)
-class AngleActivationControllerConfig:
+class AngleActivationControllerConfig(_Controller):
     enabled: bool = option(True, "train this controller (and evaluate the combinations that use it)")
     features: AngleActivationFeaturesConfig = option(
         AngleActivationFeaturesConfig(inputs=tasks.AA_INPUTS), "input/output scaling")
@@ -540,17 +548,11 @@ class AngleActivationControllerConfig:
 
     num_outputs = 9
 
-    def check(self, path):
-        self.neat_config(path)
-        if not self.stages:
-            raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
-        for i, stage in enumerate(self.stages):
-            if stage.near_target_boost:
-                raise ConfigError(f"{_join(path, 'stages')}.{i}.near_target_boost: only for Position-Angle "
-                                  f"nets (their samples have a target), got {stage.near_target_boost}")
-
-    def neat_config(self, path):
-        return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))
+    @staticmethod
+    def check_stage(where, stage):
+        if stage.near_target_boost:
+            raise ConfigError(f"{where}.near_target_boost: only for Position-Angle nets (their samples have a "
+                              f"target), got {stage.near_target_boost}")
 
 
 # The paper-faithful pair: the paper's inputs, the NEAT paper's settings, regression on the paper's sets.
