@@ -664,6 +664,8 @@ def summary(folder) -> str:
         e = m["evaluation"]
         lines.append(f"reach: {e['n_targets']} held-out targets x {e['n_starts']} start posture(s), {e['steps']} steps")
         lines.append(reach_table(m))
+    for report in sorted(folder.glob("*.md")):  # the tables of other kinds (table1.md, claims.md)
+        lines += [f"{report.name}:", report.read_text().rstrip()]
     if m.get("figures"):
         lines.append("figures:")
         lines += [f"  {folder / path}" for path in m["figures"]]

@@ -130,4 +130,5 @@ def test_a_tiny_table1_run_resumes_bit_for_bit(tmp_path):
     metrics = runner.read_json(parts / "metrics.json")
     assert metrics["complete"] and [row["size"] for row in metrics["table1"]["rows"]] == [12, 16]
     assert (parts / "table1.md").read_text() == (whole / "table1.md").read_text()
+    assert (parts / "table1.md").read_text().rstrip() in runner.summary(parts)  # `show` prints the table
     assert sorted(p.name for p in (parts / "checkpoints").iterdir()) == ["gen0004", "latest.json"]
