@@ -295,7 +295,7 @@ class RunConfig:
 class ExperimentConfig:
     """The keys every experiment kind has."""
 
-    experiment: str = option("reach", "experiment kind (reach; later table1, claims)")
+    experiment: str = option("reach", "experiment kind: reach, table1 or claims")
     description: str = option("", "one-line description (shown by `list`)")
     seed: int = option(0, "seed of the NEAT runs (each controller adds its own offset; the datasets and "
                        "target sets have their own seeds); --seed sets it", low=0)
