@@ -36,20 +36,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
-import math
 import time
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.stats
 from matplotlib.figure import Figure
 
 import jaxarm
-from experiments import baselines, control, datasets, features, reach, reference, tasks
+from experiments import baselines, control, datasets, features, reach, reference, stats, tasks
 from experiments.config import ConfigError, ExperimentConfig, neat_config, option
 from experiments.figures import _save
-from experiments.runner import RunFolder, read_json, write_json
+from experiments.runner import RunFolder
 from jaxneat import NEAT, Population, compile_networks, load_genome, save_genome
 from jaxneat.genome_io import write_atomically
 from jaxneat.refine import refine_genome, regression_refinement
@@ -249,9 +246,9 @@ def mean_ci(values) -> dict:
     out = {"n": int(n), "nonfinite": int(values.size - n)}
     if n == 0:
         return {**out, "mean": None, "ci95": None, "std": None}
-    std = float(finite.std(ddof=1)) if n > 1 else 0.0
-    half = float(scipy.stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else None
-    return {**out, "mean": float(finite.mean()), "ci95": half, "std": std}
+    s = stats.mean_ci(finite)
+    return {**out, "mean": float(s["mean"]), "ci95": float(s["ci"]) if n > 1 else None,
+            "std": float(s["std"]) if n > 1 else 0.0}
 
 
 class _Ticks(Reporter):

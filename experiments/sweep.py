@@ -43,6 +43,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments import datasets, tasks
+from experiments.stats import mean_ci
 from experiments.config import ConfigError, ExperimentConfig, _join, _neat_table, neat_config, option
 from experiments.figures import _save
 from experiments.runner import arm_params, read_json, write_json
@@ -137,45 +138,6 @@ class PositionActivationTask:
     def score(self, outputs) -> np.ndarray:
         error = np.square(np.asarray(outputs, np.float64) - self.targets).reshape(len(outputs), -1)
         return 1.0 / (1.0 + np.sqrt(error.mean(axis=1) / self.reference_mse))
-
-
-# ---------------------------------------------------------------------------------------------------------
-# Statistics
-# ---------------------------------------------------------------------------------------------------------
-
-
-def _t_cdf(t: float, df: int) -> float:
-    """Student t CDF for t >= 0 (Simpson's rule on the density; smooth, so 4,000 panels are plenty)."""
-    log_norm = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
-    x = np.linspace(0.0, t, 4001)
-    pdf = np.exp(log_norm - (df + 1) / 2 * np.log1p(x * x / df))
-    weights = np.ones_like(x)
-    weights[1:-1:2], weights[2:-1:2] = 4.0, 2.0
-    return 0.5 + float(np.sum(weights * pdf)) * (x[1] - x[0]) / 3
-
-
-def t_quantile(probability: float, df: int) -> float:
-    """The `probability` quantile (> 0.5) of Student's t with `df` degrees of freedom (bisection)."""
-    if not 0.5 < probability < 1 or df < 1:
-        raise ValueError(f"t_quantile: need 0.5 < probability < 1 and df >= 1, got {probability}, {df}")
-    low, high = 0.0, 1.0
-    while _t_cdf(high, df) < probability:
-        high *= 2
-    for _ in range(60):
-        mid = (low + high) / 2
-        low, high = (mid, high) if _t_cdf(mid, df) < probability else (low, mid)
-    return (low + high) / 2
-
-
-def mean_ci(values, level: float = 0.95) -> dict:
-    """{"mean", "ci" (half width of the two-sided t interval; NaN for one value), "n", "std"} of `values`
-    (the axis 0 of an array: per column)."""
-    values = np.asarray(values, np.float64)
-    n = values.shape[0]
-    mean = values.mean(axis=0)
-    std = values.std(axis=0, ddof=1) if n > 1 else np.full_like(mean, np.nan)
-    half = t_quantile(0.5 + level / 2, n - 1) * std / math.sqrt(n) if n > 1 else np.full_like(mean, np.nan)
-    return {"mean": mean, "ci": half, "n": n, "std": std}
 
 
 def run_summary(history: list[dict], peak_tolerance: float) -> dict:

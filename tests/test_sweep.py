@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from experiments import config as schema
-from experiments import runner, sweep
+from experiments import runner, stats, sweep
 from experiments.datasets import Dataset
 from jaxneat import NEAT
 from jaxneat.batch import NEATBatch
@@ -22,14 +22,14 @@ CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "conf
     (0.975, 1, 12.7062), (0.975, 4, 2.7764), (0.975, 9, 2.2622), (0.975, 29, 2.0452), (0.95, 4, 2.1318),
 ])
 def test_t_quantile_matches_the_t_table(probability, df, expected):
-    assert sweep.t_quantile(probability, df) == pytest.approx(expected, abs=1e-4)
+    assert stats.t_quantile(probability, df) == pytest.approx(expected, abs=1e-4)
 
 
 def test_mean_ci_is_the_t_interval():
-    stats = sweep.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
-    assert stats["mean"] == 3.0 and stats["n"] == 5
-    assert stats["ci"] == pytest.approx(2.7764 * math.sqrt(2.5) / math.sqrt(5), abs=1e-4)
-    assert math.isnan(sweep.mean_ci([4.0])["ci"])
+    summary = stats.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert summary["mean"] == 3.0 and summary["n"] == 5
+    assert summary["ci"] == pytest.approx(2.7764 * math.sqrt(2.5) / math.sqrt(5), abs=1e-4)
+    assert math.isnan(stats.mean_ci([4.0])["ci"])
 
 
 def synthetic_history(peak_generation, peak, hidden, generations=10):
