@@ -134,6 +134,10 @@ class NEATConfig:
     def num_fixed_nodes(self) -> int:
         return self.num_inputs + int(self.bias_node) + self.num_outputs
 
+    def refine_due(self, generation: int) -> bool:
+        """Whether generation ``generation`` gets gradient refinement (refine_every > 0 and divides it)."""
+        return self.refine_every > 0 and generation % self.refine_every == 0
+
     def replace(self, **changes) -> "NEATConfig":
         _check_keys(changes)
         return dataclasses.replace(self, **_coerce_all(changes))

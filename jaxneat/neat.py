@@ -131,7 +131,7 @@ class NEAT:
         c = self.config
         if state.config is not c and state.config != c:
             raise ValueError("state: this state was created with a different config")
-        if refine_info is None and c.refine_every > 0 and state.generation % c.refine_every == 0:
+        if refine_info is None and c.refine_due(state.generation):
             raise ValueError(f"refine_every: generation {state.generation} is due for gradient refinement "
                              f"(refine_every = {c.refine_every}); pass NEAT.run a refinement, or call "
                              "jaxneat.refine.refine before tell and give its info as refine_info")
@@ -233,7 +233,7 @@ class NEAT:
             fitness = np.asarray(fitness_fn(nets))
             eval_seconds = time.perf_counter() - start
             refine_info = None
-            if refine.is_due(self.config, state.generation):
+            if self.config.refine_due(state.generation):
                 state, fitness, refine_info = refine.refine(self, state, fitness, refinement, fitness_fn, nets)
             state, info = self.tell(state, fitness, eval_seconds=eval_seconds, refine_info=refine_info)
             for reporter in reporters:

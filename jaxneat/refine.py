@@ -96,11 +96,6 @@ def regression_refinement(x, y, weights=None) -> Refinement:
     return Refinement(weighted_mse, (x, y, w))
 
 
-def is_due(config, generation: int) -> bool:
-    """Whether generation ``generation`` is refined under ``config`` (refine_every > 0 and divides it)."""
-    return config.refine_every > 0 and generation % config.refine_every == 0
-
-
 def select(member_species: np.ndarray, fitness: np.ndarray, top: int) -> np.ndarray:
     """Indices of the ``top`` best genomes (by fitness, NaN last) of every species, ascending."""
     member_species = np.asarray(member_species)
