@@ -122,6 +122,8 @@ def test_constraints_between_keys():
     assert error_of('[controllers.angle_activation_paper]\nenabled = true\n'
                     '[[controllers.angle_activation_paper.stages]]\nnear_target_boost = 1.0').startswith(
         "controllers.angle_activation_paper.stages.0.near_target_boost: only for Position-Angle nets")
+    assert error_of("[controllers.position_angle]\nneat = { refine_every = 5 }").startswith(
+        "controllers.position_angle.neat.refine_every: gradient refinement is not part of reach runs")
 
 
 def test_a_partial_table_keeps_the_defaults_of_its_parent():
