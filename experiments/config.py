@@ -506,9 +506,10 @@ class _Controller:
     """What both controller tables check: the NEAT table and a non-empty schedule (`check_stage` per stage)."""
 
     def check(self, path):
-        if self.neat_config(path).refine_every:
+        refine_every = self.neat_config(path).refine_every
+        if refine_every:
             raise ConfigError(f"{_join(path, 'neat')}.refine_every: gradient refinement is not part of reach runs "
-                              f"(the claims experiment measures it), got {self.neat['refine_every']}")
+                              f"(the claims experiment measures it), got {refine_every}")
         if not self.stages:
             raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
         for i, stage in enumerate(self.stages):
