@@ -1,7 +1,13 @@
 """Fixtures shared by the float64 arm tests (a module opts in with
-``pytestmark = pytest.mark.usefixtures("float64_enabled")``)."""
+``pytestmark = pytest.mark.usefixtures("float64_enabled")``), and the versions line every test run ends with."""
+
+import platform
 
 import jax
+import jaxlib
+import matplotlib
+import numpy as np
+import optax
 import jax.numpy as jnp
 import pytest
 
@@ -17,3 +23,23 @@ def float64_enabled():
 @pytest.fixture(scope="module")
 def p64(float64_enabled):
     return ja.default_params(jnp.float64)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Name what the tests ran on: results are bit-exact only for the same CPU kind and versions (README)."""
+    versions = ", ".join(f"{module.__name__} {module.__version__}" for module in (jax, jaxlib, np, optax, matplotlib))
+    terminalreporter.write_line(f"ran on {cpu_model()} with python {platform.python_version()}, {versions}")
+
+
+def cpu_model() -> str:
+    """The CPU's model name and its widest vector extension (XLA:CPU picks kernels by it)."""
+    try:
+        with open("/proc/cpuinfo") as info:
+            lines = info.read().splitlines()
+    except OSError:
+        return platform.processor() or platform.machine()
+    field = lambda name: next((line.split(":", 1)[1].strip() for line in lines if line.startswith(name)), "")
+    flags = field("flags").split()
+    vector = next((name for flag, name in (("amx_tile", "AMX"), ("avx512f", "AVX-512"), ("avx2", "AVX2"))
+                   if flag in flags), "no AVX2")
+    return f"{field('model name') or platform.machine()} ({vector})"

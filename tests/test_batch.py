@@ -1,5 +1,5 @@
 """Batched independent NEAT runs (jaxneat.batch): a batched run equals the same runs alone, the evaluator
-compiles only for new shapes, the sharded call over 4 (host) devices equals one device, bad input errors."""
+compiles only for new shapes, the sharded call over 4 (host) devices matches one device within float32 rounding, bad input errors."""
 
 import json
 import os
@@ -15,6 +15,7 @@ import pytest
 
 from jaxneat import NEAT, NEATConfig, forward_population
 from jaxneat.batch import NEATBatch
+from rounding import SHAPE_ATOL
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 RNG = np.random.default_rng(0)
@@ -46,15 +47,24 @@ def assert_same_state(a, b):
 
 
 def test_a_batched_sweep_equals_its_runs_alone():
-    """2 sizes x 2 seeds x 3 generations in one batch: every run ends in exactly the state it reaches alone."""
+    """2 sizes x 2 seeds x 3 generations in one batch. Each run's host side (NEAT.tell) is exactly the run's
+    own: fed the same fitness, batched and alone states are bit-identical every generation. Its device side
+    gives the run's networks the outputs they get alone, within float32 rounding of a reordered sum."""
     small, large = neat(20), neat(33)
     plan = [(small, 0), (small, 1), (large, 0), (large, 1)]
+    seeds = [s for _, s in plan]
     batch = NEATBatch([n for n, _ in plan])
-    together = batch.run(outputs, 3, seeds=[s for _, s in plan], score_fn=score)
+    together, alone = batch.init(seeds), [n.init(s) for n, s in plan]
     alone_outputs = jax.jit(outputs)
-    for (n, seed), state in zip(plan, together):
-        alone = n.run(lambda nets: score(np.asarray(alone_outputs(nets))), 3, seed=seed, reporters=[])
-        assert_same_state(alone.state, state)
+    for _ in range(3):
+        batched_outputs = batch.evaluate(outputs, batch.networks(together))
+        for (n, _), state, out in zip(plan, alone, batched_outputs):
+            np.testing.assert_allclose(out, alone_outputs(n.networks(state)), rtol=0, atol=SHAPE_ATOL)
+        fitness = [score(out) for out in batched_outputs]
+        together, _ = batch.tell(together, fitness)
+        alone = [n.tell(state, f)[0] for (n, _), state, f in zip(plan, alone, fitness)]
+        for a, b in zip(alone, together):
+            assert_same_state(a, b)
     assert together[0].population.hidden_count().sum() + together[2].population.hidden_count().sum() > 0
     # The runs differ from each other: a mix-up of the slices could not pass.
     assert not np.array_equal(together[0].population.conn_weight, together[1].population.conn_weight)
@@ -94,8 +104,6 @@ SHARDED = textwrap.dedent("""
     from jaxneat import NEAT, NEATConfig, forward_population
     from jaxneat.batch import NEATBatch
 
-    # 10 samples, as the Position-Activation set: XLA's CPU dot takes one kernel for every population size
-    # here (for fewer than 9 samples, small products take another, which can differ in the last bit)
     x = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (10, 2)), jnp.float32)
     outputs = lambda nets: forward_population(nets, x)
     neats = [NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=3, pop_size=size, node_add_prob=0.3,
@@ -118,7 +126,7 @@ SHARDED = textwrap.dedent("""
 """)
 
 
-def test_the_sharded_call_over_four_devices_equals_one_device():
+def test_the_sharded_call_over_four_devices_matches_one_device():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=ROOT,
                           timeout=300)
@@ -128,7 +136,9 @@ def test_the_sharded_call_over_four_devices_equals_one_device():
     assert four["devices"] == 4 and one["devices"] == 1
     assert four["genomes"] == 52 and one["genomes"] == 51  # 51 genomes padded to a multiple of 4
     assert [np.shape(o) for o in four["outputs"]] == [(21, 10, 3), (30, 10, 3)]
-    assert four["outputs"] == one["outputs"]
+    for a, b in zip(four["outputs"], one["outputs"]):  # other shard shapes: equal within float32 rounding
+        np.testing.assert_allclose(a, b, rtol=0, atol=SHAPE_ATOL)
+        assert np.ptp(a) > 100 * SHAPE_ATOL  # the outputs differ between genomes and samples by far more
 
 
 def test_bad_input_is_an_error():

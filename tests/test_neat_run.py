@@ -14,6 +14,7 @@ from jaxneat import (
     concatenate, forward_population, load_checkpoint, load_genome, replace_parameters, save_checkpoint,
     save_genome, validate,
 )
+from rounding import SHAPE_ATOL
 
 XOR_X = jnp.array([[0, 0], [0, 1], [1, 0], [1, 1]], jnp.float32)
 XOR_Y = np.array([0, 1, 1, 0], np.float32)
@@ -219,12 +220,14 @@ def test_evaluator_compiles_once_per_shape_bucket_across_generations_and_seeds()
 
 
 def test_batched_runs_match_runs_alone():
-    """Two runs evaluated in one call (padded to common capacities) get exactly their own fitness."""
+    """Two runs evaluated in one call (padded to common capacities) get their own outputs (within float32
+    rounding: the combined population is a program of other shapes)."""
     neat = NEAT(config(pop_size=75))
     states = [evolve(neat, neat.init(0), 6), evolve(neat, neat.init(1), 9)]
-    alone = [paper_fitness(compile_networks(s.population)) for s in states]
-    together = paper_fitness(compile_networks(concatenate([s.population for s in states])))
-    assert np.array_equal(np.concatenate(alone), together)
+    alone = [np.asarray(xor_outputs(compile_networks(s.population))) for s in states]
+    together = np.asarray(xor_outputs(compile_networks(concatenate([s.population for s in states]))))
+    np.testing.assert_allclose(np.concatenate(alone), together, rtol=0, atol=SHAPE_ATOL)
+    assert not np.allclose(alone[0], alone[1], atol=100 * SHAPE_ATOL)  # the runs' outputs differ
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -93,8 +93,11 @@ def test_written_back_genomes_evaluate_to_their_refined_fitness(evolved):
     best = int(chosen[np.argmax(new_fitness[chosen])])
     genome = refine_genome(neat, state.population.genome(best), refinement, fitness_fn,
                            state.population.node_capacity, state.population.conn_capacity)
-    np.testing.assert_array_equal(genome.conn_weight, new.population.genome(best).conn_weight)
-    assert genome.fitness == pytest.approx(new_fitness[best], rel=1e-6)
+    # One genome alone is a program of other shapes than the refined batch: its float32 gradients may be
+    # summed in another order (relative error ~1e-6), and 15 Adam steps of size <= 0.05 move each weight by
+    # at most about 15 * 0.05 * that relative error in each step's direction -> well below 1e-4.
+    np.testing.assert_allclose(genome.conn_weight, new.population.genome(best).conn_weight, rtol=0, atol=1e-4)
+    assert genome.fitness == pytest.approx(new_fitness[best], rel=1e-4)
 
 
 def test_baldwinian_keeps_genomes_and_takes_the_refined_fitness(evolved):

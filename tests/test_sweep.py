@@ -1,5 +1,5 @@
 """Table I (experiments.sweep): the statistics against t-table values, the table writer on a synthetic result,
-a small batched sweep equal to its runs alone, the config schema, and a tiny run resumed bit for bit."""
+a small batched sweep equal to its runs alone (host side exactly, outputs within float32 rounding), the config schema, and a tiny run resumed bit for bit."""
 
 import json
 import math
@@ -14,6 +14,7 @@ from experiments import runner, stats, sweep
 from experiments.datasets import Dataset
 from jaxneat import NEAT
 from jaxneat.batch import NEATBatch
+from rounding import SHAPE_ATOL
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs"
 
@@ -62,7 +63,8 @@ def test_run_summary_and_the_table_writer_on_a_synthetic_result():
 
 
 def test_a_small_batched_sweep_equals_its_runs_alone():
-    """2 sizes x 2 seeds x 3 generations of the table1 setting, batched and each run alone."""
+    """2 sizes x 2 seeds x 3 generations of the table1 setting: with the same fitness, each run's state is
+    bit-identical batched and alone; the batched outputs are the run's own within float32 rounding."""
     rng = np.random.default_rng(3)
     dataset = Dataset(rng.uniform(-0.5, 0.6, (10, 2)).astype(np.float32),
                       rng.uniform(0.05, 0.2, (10, 9)).astype(np.float32), {})
@@ -70,16 +72,23 @@ def test_a_small_batched_sweep_equals_its_runs_alone():
     config = sweep.Table1Config(sizes=(16, 24), seeds=2, generations=3)
     plan = sweep.run_plan(config)
     assert plan == [(16, 0), (16, 1), (24, 0), (24, 1)]
-    neats = {size: NEAT(config.neat_config(size)) for size in config.sizes}
-    batch = NEATBatch([neats[size] for size, _ in plan])
-    together = batch.run(task.outputs, 3, seeds=[seed for _, seed in plan], score_fn=task.score)
+    neats = [NEAT(config.neat_config(size)) for size, _ in plan]
+    batch = NEATBatch(neats)
+    together = batch.init([seed for _, seed in plan])
+    alone = [n.init(seed) for n, (_, seed) in zip(neats, plan)]
     outputs = jax.jit(task.outputs)
-    for (size, seed), state in zip(plan, together):
-        alone = neats[size].run(lambda nets: task.score(np.asarray(outputs(nets))), 3, seed=seed, reporters=[])
-        for name, value in alone.state.population.arrays().items():
-            assert np.array_equal(value, getattr(state.population, name)), (size, seed, name)
-        assert [h["best_fitness"] for h in alone.history] == [h["best_fitness"] for h in state.history]
-        assert 0.0 < state.history[-1]["best_fitness"] < 1.0
+    for _ in range(3):
+        batched = batch.evaluate(task.outputs, batch.networks(together))
+        for n, state, out in zip(neats, alone, batched):
+            np.testing.assert_allclose(out, outputs(n.networks(state)), rtol=0, atol=SHAPE_ATOL)
+        fitness = [task.score(out) for out in batched]
+        together, _ = batch.tell(together, fitness)
+        alone = [n.tell(state, f)[0] for n, state, f in zip(neats, alone, fitness)]
+        for (size, seed), a, b in zip(plan, alone, together):
+            for name, value in a.population.arrays().items():
+                assert np.array_equal(value, getattr(b.population, name)), (size, seed, name)
+            assert [h["best_fitness"] for h in a.history] == [h["best_fitness"] for h in b.history]
+    assert all(0.0 < state.history[-1]["best_fitness"] < 1.0 for state in together)
 
 
 def test_the_table1_config_is_validated():
