@@ -20,6 +20,9 @@ from jaxneat.neat import NEAT, CompleteExtinctionError, NEATState, RunResult, re
 from jaxneat.network import (
     Networks, compile_networks, forward, forward_population, population_loss, with_parameters,
 )
+from jaxneat.recurrent import (
+    RecurrentNetworks, compile_recurrent, recurrent_state, recurrent_step, recurrent_step_one,
+)
 from jaxneat.report import Checkpointer, Reporter, StdOutReporter, format_info
 from jaxneat.species import SpeciesSet, compatibility
 
@@ -34,6 +37,7 @@ __all__ = [
     "InnovationRecord",
     "NEAT", "CompleteExtinctionError", "NEATState", "RunResult", "replace_parameters",
     "Networks", "compile_networks", "forward", "forward_population", "population_loss", "with_parameters",
+    "RecurrentNetworks", "compile_recurrent", "recurrent_state", "recurrent_step", "recurrent_step_one",
     "Checkpointer", "Reporter", "StdOutReporter", "format_info",
     "SpeciesSet", "compatibility",
 ]

@@ -35,7 +35,7 @@ class NEATConfig:
     pop_size: int = 150
     bias_node: bool = True  # a bias input node of value 1 (NEAT paper); False: per-node biases only
     initial_connection: str = "full"  # every input (and the bias node) connected to every output
-    feed_forward: bool = True
+    feed_forward: bool = True  # False: recurrent connections (cycles, self-loops) allowed; see jaxneat.recurrent
 
     # Node activations (names from jaxneat.activations).
     activation_default: str = "steep_sigmoid"
@@ -259,7 +259,6 @@ def _validate(c: NEATConfig) -> None:
     require(c.num_inputs >= 1, "num_inputs", "must be >= 1")
     require(c.num_outputs >= 1, "num_outputs", "must be >= 1")
     require(c.pop_size >= 2, "pop_size", "must be >= 2")
-    require(c.feed_forward, "feed_forward", "only feed-forward networks are implemented (must be true)")
     for key in _PROBABILITIES:
         require(0.0 <= getattr(c, key) <= 1.0, key, "must be a probability in [0, 1]")
     for key in _NON_NEGATIVE:
@@ -287,6 +286,8 @@ def _validate(c: NEATConfig) -> None:
     require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
     require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
     require(c.refine_top >= 1, "refine_top", "must be >= 1")
+    require(c.feed_forward or c.refine_every == 0, "refine_every",
+            "must be 0 with feed_forward = false (gradient refinement is for feed-forward networks)")
     n_conns = (c.num_inputs + int(c.bias_node)) * c.num_outputs
     for kind, needed in (("node", c.num_fixed_nodes), ("conn", n_conns)):
         initial, maximum = f"initial_{kind}_capacity", f"max_{kind}_capacity"

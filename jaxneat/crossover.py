@@ -7,7 +7,8 @@ attributes (bias, response, activation) from either parent at random.
 
 The union of two feed-forward parents' genes can close a cycle. Such a child keeps the fitter parent's
 structure (every gene of it, matching genes still mixed) and the event is counted in
-``counts["crossover_cycles"]``: a child never holds a cycle.
+``counts["crossover_cycles"]``: a feed-forward child never holds a cycle. Recurrent configs
+(``feed_forward = false``) allow cycles, so there the union is always kept.
 """
 
 from __future__ import annotations
@@ -104,9 +105,12 @@ def _inherit_both(child: Population, genomes: np.ndarray, other: Population, con
     sort_genes(both, np.arange(genomes.size))
     both = both.with_capacity(int(both.node_count.max()), int(both.conn_count.max()))
 
-    in_slot, _ = node_slots(both.node_id, both.node_valid, both.conn_in)
-    out_slot, _ = node_slots(both.node_id, both.node_valid, both.conn_out)
-    cyclic = has_cycle(both.node_capacity, in_slot, out_slot, both.conn_valid)
+    if config.feed_forward:
+        in_slot, _ = node_slots(both.node_id, both.node_valid, both.conn_in)
+        out_slot, _ = node_slots(both.node_id, both.node_valid, both.conn_out)
+        cyclic = has_cycle(both.node_capacity, in_slot, out_slot, both.conn_valid)
+    else:
+        cyclic = np.zeros(genomes.size, bool)
     counts["crossover_cycles"] = counts.get("crossover_cycles", 0) + int(cyclic.sum())
     ok = np.flatnonzero(~cyclic)
     if ok.size == 0:

@@ -1,5 +1,6 @@
 """Drawing a genome's network with matplotlib: inputs (and the bias node) on the left, hidden nodes in
-layers by depth (longest path from the inputs), outputs on the right. Enabled connections are solid,
+layers by depth (longest path from the inputs; shortest path for a recurrent genome with cycles), outputs
+on the right. Enabled connections are solid,
 disabled ones dashed; line width grows with |weight|; positive weights are red, negative blue."""
 
 from __future__ import annotations
@@ -8,7 +9,7 @@ import numpy as np
 
 from jaxneat.activations import ACTIVATION_NAMES
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome
-from jaxneat.graph import longest_paths
+from jaxneat.graph import has_cycle, longest_paths, shortest_paths
 
 
 def layout(genome: Genome) -> dict[int, tuple[float, float]]:
@@ -18,7 +19,10 @@ def layout(genome: Genome) -> dict[int, tuple[float, float]]:
     src = np.array([index[int(a)] for a in genome.conn_in], np.int64)
     dst = np.array([index[int(b)] for b in genome.conn_out], np.int64)
     sources = np.isin(genome.node_kind, (NODE_INPUT, NODE_BIAS))
-    depth = longest_paths((~sources)[None], src, dst, np.zeros_like(src))[0]
+    if has_cycle(len(ids), src[None], dst[None], np.ones((1, len(src)), bool))[0]:
+        depth = shortest_paths(sources[None], src, dst)[0]
+    else:
+        depth = longest_paths((~sources)[None], src, dst, np.zeros_like(src))[0]
     outputs = genome.node_kind == NODE_OUTPUT
     last = int(depth[~outputs].max(initial=0)) + 1
     depth = np.where(outputs, max(last, int(depth.max(initial=1))), depth)

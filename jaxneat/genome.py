@@ -18,7 +18,7 @@ Further invariants the evolution code (mutation, crossover) maintains and ``vali
 - Valid node slots are sorted by node id (hidden ids are larger than fixed ids, so this only orders the
   hidden nodes).
 - All valid connections of a genome, enabled or not, form a DAG, so enabling any gene keeps the network
-  feed-forward.
+  feed-forward (unless the population is recurrent: ``validate(pop, feed_forward=False)``).
 - The same innovation number means the same (in, out) pair in every genome.
 - Empty slots hold zeros (False, 0, 0.0).
 """
@@ -233,8 +233,9 @@ def minimal_population(size: int, num_inputs: int, num_outputs: int, bias_node: 
     return pop
 
 
-def validate(pop: Population) -> None:
-    """Raise ``ValueError`` naming the genome if any layout convention or invariant is violated."""
+def validate(pop: Population, feed_forward: bool = True) -> None:
+    """Raise ``ValueError`` naming the genome if any layout convention or invariant is violated; cycles are
+    allowed only when ``feed_forward`` is false (a recurrent population)."""
     def fail(mask, what):
         bad = np.flatnonzero(mask)
         if bad.size:
@@ -264,7 +265,8 @@ def validate(pop: Population) -> None:
     out_kind = np.take_along_axis(kinds, out_slot, axis=1)
     fail(np.any(valid & ((out_kind == NODE_INPUT) | (out_kind == NODE_BIAS)), axis=1),
          "a connection ends in an input or bias node")
-    fail(has_cycle(pop.node_valid.shape[1], in_slot, out_slot, valid), "the connections contain a cycle")
+    if feed_forward:
+        fail(has_cycle(pop.node_valid.shape[1], in_slot, out_slot, valid), "the connections contain a cycle")
     innov = pop.conn_innovation[valid].astype(np.int64)
     pair = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid].astype(np.int64)
     order = np.lexsort((pair, innov))

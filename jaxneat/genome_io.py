@@ -16,18 +16,24 @@ from jaxneat.genome import (
 
 FORMAT = "jaxneat-genome"
 VERSION = 1
-NODE_SEMANTICS = ("value = activation(bias + response * sum(weight * value_in)) over the enabled connections "
-                  "into the node; input nodes take the inputs in id order, the bias node is 1; the network is "
-                  "feed-forward (the enabled connections form a DAG); outputs in id order")
+_VALUE = ("value = activation(bias + response * sum(weight * value_in)) over the enabled connections into the "
+          "node; input nodes take the inputs in id order, the bias node is 1; outputs in id order; ")
+NODE_SEMANTICS = {
+    "feed_forward": _VALUE + "the network is feed-forward (the enabled connections form a DAG)",
+    "recurrent": _VALUE + ("the network is recurrent: at every step each hidden and output node is computed "
+                           "from the previous step's node values (zero at the start), inputs from this step's"),
+}
 KIND_NAMES = {NODE_INPUT: "input", NODE_BIAS: "bias", NODE_HIDDEN: "hidden", NODE_OUTPUT: "output"}
 _KINDS = {name: kind for kind, name in KIND_NAMES.items()}
 
 
-def genome_to_dict(genome: Genome) -> dict:
+def genome_to_dict(genome: Genome, recurrent: bool = False) -> dict:
+    network = "recurrent" if recurrent else "feed_forward"
     return {
         "format": FORMAT,
         "version": VERSION,
-        "node_semantics": NODE_SEMANTICS,
+        "network": network,
+        "node_semantics": NODE_SEMANTICS[network],
         "fitness": genome.fitness,
         "nodes": [
             {"id": int(i), "kind": KIND_NAMES[int(k)], "activation": ACTIVATION_NAMES[int(a)],
@@ -48,6 +54,9 @@ def genome_from_dict(data: dict) -> Genome:
         raise ValueError(f"format: expected {FORMAT!r}, got {data.get('format')!r}")
     if data.get("version") != VERSION:
         raise ValueError(f"version: this jaxneat reads genome format version {VERSION}, got {data.get('version')!r}")
+    network = data.get("network", "feed_forward")  # files written before recurrent networks have no key
+    if network not in NODE_SEMANTICS:
+        raise ValueError(f"network: expected one of {', '.join(NODE_SEMANTICS)}, got {network!r}")
     nodes, conns = data["nodes"], data["connections"]
     for n in nodes:
         if n["kind"] not in _KINDS:
@@ -69,13 +78,14 @@ def genome_from_dict(data: dict) -> Genome:
         conn_innovation=column(conns, "innovation", "conn_innovation"),
         fitness=data.get("fitness"),
     )
-    validate(Population.from_genomes([genome]))
+    validate(Population.from_genomes([genome]), feed_forward=network == "feed_forward")
     return genome
 
 
-def save_genome(path, genome: Genome) -> None:
-    """Write ``genome`` as JSON, atomically."""
-    write_atomically(path, json.dumps(genome_to_dict(genome), indent=1).encode())
+def save_genome(path, genome: Genome, recurrent: bool = False) -> None:
+    """Write ``genome`` as JSON, atomically; ``recurrent``: a genome of a recurrent run (cycles allowed, and
+    the file says the network is evaluated step by step)."""
+    write_atomically(path, json.dumps(genome_to_dict(genome, recurrent), indent=1).encode())
 
 
 def load_genome(path) -> Genome:

@@ -70,3 +70,18 @@ def longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_
     cyclic = np.unique(genome_of_edge[depth[dst] > N])
     raise ValueError(f"genome {cyclic[0]}: the enabled connections contain a cycle (a feed-forward network "
                      f"must be a DAG); cyclic genomes: {cyclic.tolist()}")
+
+
+def shortest_paths(sources: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Edges (shortest path length) from the ``sources`` (P, N) to every node of P graphs that may have cycles
+    (edges ``src -> dst`` as flat indices p * N + slot); 1 for a node no source reaches."""
+    P, N = sources.shape
+    unreached = N + 1
+    depth = np.where(sources.ravel(), 0, unreached)
+    for _ in range(N):
+        new = depth.copy()
+        np.minimum.at(new, dst, depth[src] + 1)
+        if np.array_equal(new, depth):
+            break
+        depth = new
+    return np.where(depth == unreached, 1, depth).reshape(P, N)

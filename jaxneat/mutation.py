@@ -5,8 +5,9 @@
 - Activation and enabled-flag mutation, per gene.
 - Add node: an enabled connection a -> b is split; it is disabled and a -> new (weight 1) and new -> b (the
   old weight) are added.
-- Add connection: between two nodes not yet connected (by any gene, enabled or not) and only where it closes
-  no cycle among all of the genome's connections, drawn uniformly among all such pairs.
+- Add connection: between two nodes not yet connected (by any gene, enabled or not), drawn uniformly among
+  all such pairs; for a feed-forward config only where it closes no cycle among all of the genome's
+  connections, for a recurrent one (``feed_forward = false``) also backward connections and self-loops.
 
 Every function modifies the population it is given in place (the caller owns it) and returns the population,
 which is a new, larger one when the capacities had to grow.
@@ -198,13 +199,14 @@ def add_connections(pop: Population, selected: np.ndarray, config: NEATConfig, r
     in_slot, _ = lookup(node_id, node_valid, pop.conn_in[genomes])
     out_slot, _ = lookup(node_id, node_valid, pop.conn_out[genomes])
     adj = adjacency(pop.node_capacity, in_slot, out_slot, conn_valid)
-    reach = reachability(adj)
     kind = pop.node_kind[genomes]
     target = node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
-    # Pair (u, v) is admissible when u -> v is new and v does not already reach u (no cycle).
-    admissible = node_valid[:, :, None] & target[:, None, :] & ~adj & ~np.swapaxes(reach, 1, 2)
-    diagonal = np.arange(pop.node_capacity)
-    admissible[:, diagonal, diagonal] = False
+    # Pair (u, v) is admissible when u -> v is new and, feed-forward, v does not already reach u (no cycle).
+    admissible = node_valid[:, :, None] & target[:, None, :] & ~adj
+    if config.feed_forward:
+        admissible &= ~np.swapaxes(reachability(adj), 1, 2)
+        diagonal = np.arange(pop.node_capacity)
+        admissible[:, diagonal, diagonal] = False
     admissible = admissible.reshape(genomes.size, -1)
     n_pairs = admissible.sum(axis=1)
     has_pair = n_pairs > 0

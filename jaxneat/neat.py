@@ -26,6 +26,7 @@ from jaxneat.genome import NODE_OUTPUT, Genome, Population, minimal_population, 
 from jaxneat.innovation import InnovationRecord
 from jaxneat.mutation import sample_initial
 from jaxneat.network import compile_networks
+from jaxneat.recurrent import compile_recurrent
 from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
 from jaxneat.species import SpeciesSet, speciate
 
@@ -105,11 +106,14 @@ class NEAT:
         return state.population
 
     def networks(self, state: NEATState, grow_from=None):
-        """The device pytree of every genome's evaluation arrays (``jaxneat.network.compile_networks``).
+        """The device pytree of every genome's evaluation arrays (``jaxneat.network.compile_networks``; for a
+        recurrent config ``jaxneat.recurrent.compile_recurrent``, evaluated with ``recurrent_step``).
 
         ``grow_from``: the previous generation's networks, so that within a run the compiled shapes only
         grow (and the evaluator compiles once per bucket).
         """
+        if not self.config.feed_forward:
+            return compile_recurrent(state.population, activations=self.activations)
         return compile_networks(state.population, activations=self.activations, grow_from=grow_from)
 
     def best(self, state: NEATState) -> Genome:

@@ -48,7 +48,7 @@ def test_preset_overrides_and_neat_python_preset():
     (dict(compatibility_threshold=0.0), "compatibility_threshold"),
     (dict(survival_threshold=0.0), "survival_threshold"),
     (dict(fitness_offset="max"), "fitness_offset"),
-    (dict(feed_forward=False), "feed_forward"),
+    (dict(feed_forward=False, refine_every=5), "refine_every"),
     (dict(initial_conn_capacity=2), "initial_conn_capacity"),
     (dict(weight_mutate_power=float("nan")), "weight_mutate_power"),
 ])
