@@ -24,7 +24,7 @@ The network scaling is applied later, by `experiments.features`.
   combination at the reference posture, at rest, a = 0). Recorded from the full dynamics: fibre lengths
   and velocities at the start of the step and the resulting rotation of all three joints. Inputs
   fiber_length, fiber_velocity, dtheta (21; more blocks on request); outputs the nine excitations.
-- `angle_activation_working` (the design that works, reach_design.md §3-5): stabilising, single-valued
+- `angle_activation_working` (the design that works, docs/reach_design.md §3-5): stabilising, single-valued
   labels from the classical PD + static-optimisation stage (`experiments.reference.classical_activation`)
   evaluated at sampled states and commands. States: n_random drawn as above plus n_loop visited by the
   reference controller reaching random targets from random starts (where the closed loop goes).

@@ -1,7 +1,7 @@
 """The classical reference controller: damped least-squares joint step -> PD computed torque -> static
 optimisation of the activations (bounded least squares), in JAX, for one arm (vmap for batches).
 
-It is the anchor every learned controller is compared with (reach_design.md §2) and the teacher of the
+It is the anchor every learned controller is compared with (docs/reach_design.md §2) and the teacher of the
 Angle-Activation training set of the working design (`experiments.datasets.angle_activation_working`).
 
 1. Position-Angle stage, `dls_step`: dtheta = J^T (J J^T + lambda^2 I)^-1 (target - hand), scaled down so

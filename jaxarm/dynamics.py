@@ -1,4 +1,4 @@
-"""Arm state, rigid-body dynamics and time integration (arm_model.md §3, E12-E18).
+"""Arm state, rigid-body dynamics and time integration (docs/arm_model.md §3, E12-E18).
 
 Horizontal plane, no gravity: M(theta) theta'' + h(theta, omega) = tau, with tau = muscle torques - joint
 damping + soft joint stops. Activation follows the smooth first-order law of De Groote et al. 2016.

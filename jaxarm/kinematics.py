@@ -1,4 +1,4 @@
-"""Planar forward kinematics of the 3-link arm (arm_model.md §2, E1).
+"""Planar forward kinematics of the 3-link arm (docs/arm_model.md §2, E1).
 
 theta = (shoulder, elbow, wrist) in rad: theta_1 is the upper arm's angle from the base x axis, theta_2 and
 theta_3 are relative angles (0 = straight, + = flexion). Link k points along e(phi_k) = (cos phi_k, sin phi_k)

@@ -1,4 +1,4 @@
-"""Muscle paths, moment arms and rigid-tendon Hill muscle forces (arm_model.md §2-3, E4-E11).
+"""Muscle paths, moment arms and rigid-tendon Hill muscle forces (docs/arm_model.md §2-3, E4-E11).
 
 Paths are straight lines between attachment points fixed in body frames (`ArmParams.origin_points_m`,
 `insertion_points_m`): forward kinematics, then a norm. Moment arms come from the same geometry in closed

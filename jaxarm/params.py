@@ -4,7 +4,7 @@ Geometry and inertia: Tahara, Luo & Arimoto, "On control mechanism of human-like
 musculo-skeletal redundancy", IROS 2006, through the numbers of D. Stanev's public re-implementation
 (`arm_model/model.py`). Muscle model: De Groote et al., J. Biomech. Eng. 2016 (curves, activation law);
 Thelen, J. Biomech. Eng. 2003 (passive curve). Everything is in SI units; the derivation of each number is
-in /work/shared/design/arm_model.md §4 and in the comments below.
+in docs/arm_model.md §4 and in the comments below.
 
 Muscle paths are straight lines between an origin point and an insertion point, each fixed in the frame of
 one body: body 0 is the trunk (the base frame, at the shoulder, x lateral, y forward), bodies 1, 2, 3 are the
@@ -45,7 +45,7 @@ MUSCLE_NAMES = (
     "elbow-wrist flexor",
 )
 INTEGRATORS = ("semi_implicit_euler", "rk4")
-# F_max (N) that give the target isometric torques at theta_ref with every fibre at l_opt (arm_model.md §4).
+# F_max (N) that give the target isometric torques at theta_ref with every fibre at l_opt (docs/arm_model.md §4).
 FORCES_AT_OPTIMAL_LENGTH_N = (1061.0, 611.0, 1265.0, 1038.0, 407.0, 334.0, 377.0, 158.0, 171.0)
 
 
@@ -103,7 +103,7 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
     """The default arm in `dtype` (float32 or float64; float64 needs `jax_enable_x64`).
 
     integrator: "semi_implicit_euler" (physics step 1 ms, 50 substeps) or "rk4" (2 ms, 25 substeps); both give
-        a 50 ms control step. Every scheme goes unstable at 5-10 ms (arm_model.md §5.3).
+        a 50 ms control step. Every scheme goes unstable at 5-10 ms (docs/arm_model.md §5.3).
     reference_fiber_length: normalised fibre length l_M / l_opt of every muscle at the reference posture;
         0.9 puts the muscles on the ascending limb, which makes co-contraction stable (module docstring).
     """
@@ -122,7 +122,7 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
             f"reference_fiber_length must be in [0.3, 1.6] (l_opt units), got {reference_fiber_length}")
 
     L1, L2, L3 = 0.31, 0.27, 0.15  # m, Tahara via Stanev
-    # Attachment distances of arm_model.md §2/§4 (gamma_i proximal, s_i distal, omega_i1/i2 bi-articular), m.
+    # Attachment distances of docs/arm_model.md §2/§4 (gamma_i proximal, s_i distal, omega_i1/i2 bi-articular), m.
     g1, s1 = 0.055, 0.080
     g2, s2 = 0.055, 0.110
     g3, s3 = 0.090, 0.030
@@ -152,12 +152,12 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
         link_inertias_kgm2=array([0.0141, 0.0120, 0.0010]),  # Tahara via Stanev
         origin_points_m=array([o[1:] for o in origins]),
         insertion_points_m=array([i[1:] for i in insertions]),
-        # arm_model.md §4 calibrated F_max so that the peak isometric torques at theta_ref, with every fibre at
+        # docs/arm_model.md §4 calibrated F_max so that the peak isometric torques at theta_ref, with every fibre at
         # l_opt, are shoulder 60/45, elbow 60/45, wrist 12/7 N m (flexion/extension), with bi-articular shares
         # of 30 % (5, elbow flexion), 33 % (6, elbow extension) and 35 % (9, wrist flexion). The same torques
         # hold at the operating point: divide by f_L(reference_fiber_length) (1.067 at 0.9).
         max_isometric_force_n=array(np.asarray(FORCES_AT_OPTIMAL_LENGTH_N) / operating_force_fraction),
-        # Rule of arm_model.md §4: l_opt = (largest excursion of l_MT from its reference value over the range
+        # Rule of docs/arm_model.md §4: l_opt = (largest excursion of l_MT from its reference value over the range
         # of motion) / 0.35, so fibres stay within +-0.35 l_opt of their reference length.
         optimal_fiber_length_m=array([0.178, 0.164, 0.097, 0.089, 0.253, 0.252, 0.074, 0.121, 0.222]),
         tendon_slack_length_m=array(np.zeros(9)),  # set by with_operating_point below
@@ -166,11 +166,11 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
         deactivation_time_constant_s=array(0.040),
         activation_smoothness=array(10.0),  # De Groote 2016 law; b = 10 as OpenSim recommends
         joint_damping_nms_per_rad=array([0.05, 0.05, 0.05]),  # Stanev model.py
-        joint_lower_rad=array(_degrees(10.0, 5.0, 5.0)),  # arm_model.md §4: keeps moment arms away from 0, pi
+        joint_lower_rad=array(_degrees(10.0, 5.0, 5.0)),  # docs/arm_model.md §4: keeps moment arms away from 0, pi
         joint_upper_rad=array(_degrees(150.0, 150.0, 100.0)),
-        limit_stiffness_nm_per_rad2=array(5000.0),  # arm_model.md §3 (E14), stable at dt <= 2 ms
+        limit_stiffness_nm_per_rad2=array(5000.0),  # docs/arm_model.md §3 (E14), stable at dt <= 2 ms
         limit_damping_nms_per_rad2=array(20.0),
-        reference_posture_rad=array(_degrees(80.0, 80.0, 50.0)),  # mid posture of arm_model.md §4
+        reference_posture_rad=array(_degrees(80.0, 80.0, 50.0)),  # mid posture of docs/arm_model.md §4
         physics_dt_s=array(dt_s),
         origin_bodies=tuple(o[0] for o in origins),
         insertion_bodies=tuple(i[0] for i in insertions),

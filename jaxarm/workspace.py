@@ -1,7 +1,7 @@
 """Reachable hand positions: random samples and evenly spread target sets.
 
 Postures are drawn uniformly from the middle `range_fraction` of each joint's range of motion (the reach
-study in reach_design.md uses the middle 70 %); the hand positions are their forward kinematics. Evenly
+study in docs/reach_design.md §1 uses the middle 70 %); the hand positions are their forward kinematics. Evenly
 spread targets (the paper's 31 Position-Angle targets, its 10 test targets) come from farthest-point sampling
 on a dense, seeded sample of that set, so they are deterministic for a given seed.
 """

@@ -353,7 +353,7 @@ PAPER_OPEN_CHOICES = {
                            "bias alone is a constant), as in the reference NEAT code; on XOR (40 seeds) the "
                            "mean fell from 47.5 to 39.9 generations",
     "survival_threshold": "0.2: the paper removes 'the lowest performing members'; 20 % is the common "
-                          "choice (neat_reference.md section 1, neat-python's default; 0.1 and 0.4 were "
+                          "choice (docs/neat_reference.md §1, neat-python's default; 0.1 and 0.4 were "
                           "worse on XOR)",
     "species_elitism": "2: the paper does not say what keeps the population alive when every species "
                        "stagnates; the two best species are protected",

@@ -1,4 +1,4 @@
-"""jaxarm.muscles against independent references: the closed forms (E4)/(E5) of arm_model.md, autodiff,
+"""jaxarm.muscles against independent references: the closed forms (E4)/(E5) of docs/arm_model.md §2, autodiff,
 the published curve values, and the sign table of the moment arms."""
 
 import dataclasses
@@ -27,7 +27,7 @@ def rom_grid(p, n=6):
     return jnp.asarray(list(itertools.product(*[np.linspace(lo[k], hi[k], n) for k in range(3)])))
 
 
-# Attachment distances of arm_model.md §4, m (the references below are written from the spec, not the code).
+# Attachment distances of docs/arm_model.md §4, m (the references below are written from the spec, not the code).
 G1, S1, G2, S2, G3, S3, G4, S4 = 0.055, 0.080, 0.055, 0.110, 0.090, 0.030, 0.070, 0.030
 W51, W52, W61, W62 = 0.040, 0.045, 0.040, 0.045
 G7, S7, G8, S8, W91, W92 = 0.050, 0.048, 0.210, 0.050, 0.050, 0.030
@@ -105,7 +105,7 @@ def test_moment_arms_equal_minus_jacfwd_with_off_axis_attachments():
 
 def test_moment_arm_signs_over_the_range_of_motion():
     """Flexors 1, 3, 5, 7, 9 have r > 0 and extensors 2, 4, 6, 8 r < 0 on every joint they span; only
-    muscle 6 may flip to a weak elbow flexor (arm_model.md §2), and unspanned joints have r = 0."""
+    muscle 6 may flip to a weak elbow flexor (docs/arm_model.md §2), and unspanned joints have r = 0."""
     p = params64()
     arms = np.asarray(jax.jit(jax.vmap(lambda t: ja.moment_arms(p, t)))(rom_grid(p, 9)))
     spans = np.array([[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 1, 0], [1, 1, 0], [1, 1, 0],

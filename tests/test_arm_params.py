@@ -1,4 +1,4 @@
-"""jaxarm.params: the default arm's numbers follow the derivation rules they document (arm_model.md §4),
+"""jaxarm.params: the default arm's numbers follow the derivation rules they document (docs/arm_model.md §4),
 and the parameter pytree behaves under jit."""
 
 import dataclasses

@@ -1,6 +1,6 @@
 """Tune the gains of the classical reference controller on tuning targets disjoint from every evaluation set.
 
-Grid (reach_design.md §2): natural frequency omega_n in {6, 10, 15, 20} rad/s (Kp = omega_n^2), damping ratio
+Grid (docs/reach_design.md §2): natural frequency omega_n in {6, 10, 15, 20} rad/s (Kp = omega_n^2), damping ratio
 zeta in {0.7, 1, 1.5} (Kd = 2 zeta omega_n), activation floor in {0, 0.05}; 20 tuning targets
 (`experiments.reach.held_out_targets`, seed 999) reached from rest at the reference posture, 60 steps, MSAP
 epsilon 2 mm and 0. Prints one line per setting, sorted by (held success, -median final error).
