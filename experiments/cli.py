@@ -130,10 +130,10 @@ def read_targets(path) -> list[tuple[float, float]]:
 def reach(args):
     """Run the trained control model of a run from its initial posture on the targets of a CSV file (header
     x,y; metres, in the frame of jaxarm.endpoint) and write the per-target results and their summary as JSON."""
-    from experiments import runner
+    from experiments import runner, seeds
 
     targets = read_targets(args.targets)
-    result = runner.reach_targets(args.run_dir, targets, args.steps, args.controller)
+    result = seeds.reach_targets(args.run_dir, targets, args.steps, args.controller)
     out = pathlib.Path(args.out) if args.out else pathlib.Path(args.targets).with_suffix(".reach.json")
     runner.write_json(out, result)
     s = result["summary"]

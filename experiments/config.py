@@ -647,12 +647,19 @@ class FiguresConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ReachConfig(ExperimentConfig):
+    seeds: tuple[int, ...] = option([], "run the whole experiment once per seed (NEAT seed N in seeds/seedN/) and "
+                                    "report every combination's mean and 95 % interval over them; empty: one run "
+                                    "with `seed`", low=0)
     datasets: ReachDatasetsConfig = option(ReachDatasetsConfig(), "training sets (experiments.datasets)")
     controllers: ReachControllersConfig = option(ReachControllersConfig(), "the two neurocontrollers")
     evaluation: EvaluationConfig = option(EvaluationConfig(), "closed-loop reaching on held-out targets")
     figures: FiguresConfig = option(FiguresConfig(), "figures")
 
     def check(self, path):
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"seeds: must be distinct, got {list(self.seeds)}")
+        if self.seeds and self.seed != 0:
+            raise ConfigError(f"seed: set by seeds ({list(self.seeds)}); leave seed out (or 0), got {self.seed}")
         for i, name in enumerate(self.evaluation.combinations):
             for part in combination_parts(name):
                 controller = SOURCE_CONTROLLERS[part]
@@ -677,7 +684,7 @@ class ReachConfig(ExperimentConfig):
 
 # kind -> (schema "module:Class", runner "module:function"), imported on use
 EXPERIMENTS = {
-    "reach": ("experiments.config:ReachConfig", "experiments.runner:run_reach"),
+    "reach": ("experiments.config:ReachConfig", "experiments.seeds:run_reach"),
     "claims": ("experiments.claims:ClaimsConfig", "experiments.claims:run_claims"),
     "table1": ("experiments.sweep:Table1Config", "experiments.sweep:run_table1"),
 }

@@ -1,0 +1,136 @@
+"""Seeds as an axis of a reach experiment: the whole experiment once per seed, and statistics over seeds.
+
+A reach config with ``seeds = [0, 1, 2, 3, 4]`` runs the experiment (datasets, every controller's training,
+the evaluation, the figures) once per seed, each in a run folder of its own, ``seeds/seedN/`` below the run
+folder, with NEAT seed N (each controller adds its own offset, as in a one-seed run). Every seed folder is a
+complete run: it resumes on its own (a resumed multi-seed run skips the seeds that are complete and
+continues the others where they stopped), and ``show`` and ``reach`` work on it alone. The training sets and
+the held-out targets have seeds of their own, so every seed trains on the same sets and is evaluated on the
+same reaches: the spread over seeds is the spread of NEAT itself.
+
+The run folder's metrics.json gets ``seeds``, ``per_seed`` (per seed: its folder, and per combination the
+held fraction, median and p95 error) and ``reach_over_seeds`` (per combination and quantity: the values of
+every seed, their mean, the half width of the 95 % Student t interval and n); ``reach_seeds.md`` holds the
+same as a table (``show`` prints it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import numpy as np
+
+from experiments import reach, runner, stats
+from jaxneat.genome_io import write_atomically
+
+SEEDS_DIR = "seeds"
+TABLE = "reach_seeds.md"
+# Reported over seeds: (key in a combination's summary, column name, scale to the unit of the table)
+QUANTITIES = (("success_rate", "held %", 100.0), ("median_error_m", "median mm", 1e3),
+              ("p95_error_m", "p95 mm", 1e3))
+
+
+def seed_folder(folder, seed: int) -> pathlib.Path:
+    return pathlib.Path(folder) / SEEDS_DIR / f"seed{seed}"
+
+
+def run_reach(rf: runner.RunFolder, config, budget) -> None:
+    """The "reach" experiment: one run (no ``seeds`` key) or one run per seed and the statistics over them."""
+    if not config.seeds:
+        runner.run_reach(rf, config, budget)
+        return
+    for seed in config.seeds:
+        folder = seed_folder(rf.path, seed)
+        sub = runner.RunFolder(folder, lambda line, seed=seed: rf.echo(f"[seed {seed}] {line}"))
+        if sub.metrics is not None and sub.metrics["complete"]:
+            rf.say(f"seed {seed}: complete before, skipped ({rf.relative(folder)})")
+            continue
+        seed_config = dataclasses.replace(config, seed=seed, seeds=())
+        runner.prepare(folder, seed_config, config_name=f"{rf.metrics['config_name']} seed {seed}",
+                       source=rf.metrics["source"], source_text=(rf.path / runner.CONFIG_FILE).read_text(),
+                       assignments=rf.metrics["overrides"] + [f"seed={seed}", "seeds=[]"],
+                       resume=sub.metrics is not None)
+        sub = runner.RunFolder(folder, sub.echo)
+        runner.run_reach(sub, seed_config, budget)
+        sub.metrics["complete"] = True
+        sub.save()
+        rf.say(f"seed {seed}: complete ({rf.relative(folder)})")
+    per_seed = [seed_results(rf.path, seed) for seed in config.seeds]
+    rf.metrics["seeds"] = list(config.seeds)
+    rf.metrics["per_seed"] = per_seed
+    rf.metrics["reach_over_seeds"] = over_seeds(per_seed, config.evaluation.combinations)
+    table = seeds_table(rf.metrics["reach_over_seeds"], per_seed)
+    write_atomically(rf.file(TABLE), table.encode())
+    rf.metrics["seeds_wall_s"] = sum(row["wall_s"] for row in per_seed)
+    rf.save()
+    rf.say(f"reach over {len(per_seed)} seeds (mean ± 95 % t interval):\n{table}")
+
+
+def seed_results(folder, seed: int) -> dict:
+    """One seed's row of ``per_seed``: its folder, its controllers' fitness and its reach summaries."""
+    metrics = runner.read_json(seed_folder(folder, seed) / runner.METRICS)
+    reach_rows = {}
+    for combination, result in metrics.get("reach", {}).items():
+        reach_rows[combination] = ({"error": result["error"]} if "error" in result else
+                                   {key: result["summary"][key] for key, _, _ in QUANTITIES} | {"n": result["summary"]["n"]})
+    return {"seed": seed, "folder": f"{SEEDS_DIR}/seed{seed}", "wall_s": metrics["wall_s"],
+            "controllers": {name: c["best_fitness"] for name, c in metrics.get("controllers", {}).items()},
+            "reach": reach_rows}
+
+
+def over_seeds(per_seed: list[dict], combinations) -> dict:
+    """Per combination and quantity: every seed's value, their mean and 95 % t interval (seeds whose
+    simulation diverged count as failed: held 0, errors infinite, and are named in ``diverged_seeds``)."""
+    result = {}
+    for combination in combinations:
+        rows = [row["reach"][combination] for row in per_seed]
+        diverged = [row["seed"] for row, r in zip(per_seed, rows) if "error" in r]
+        entry = {"diverged_seeds": diverged}
+        for key, _, _ in QUANTITIES:
+            values = [0.0 if "error" in r and key == "success_rate" else r.get(key, float("inf")) for r in rows]
+            summary = stats.mean_ci(values)
+            entry[key] = {"values": values, "mean": float(summary["mean"]), "ci": float(summary["ci"]),
+                          "n": summary["n"]}
+        result[combination] = entry
+    return result
+
+
+def _cell(entry: dict, scale: float) -> str:
+    mean, ci = scale * entry["mean"], scale * entry["ci"]
+    if not np.isfinite(mean):
+        return "diverged"
+    return f"{mean:.2f} ± {ci:.2f}" if np.isfinite(ci) else f"{mean:.2f} ± n/a"
+
+
+def seeds_table(over: dict, per_seed: list[dict]) -> str:
+    """Markdown: per combination the mean ± 95 % interval of each quantity, and every seed's held %."""
+    seeds = [row["seed"] for row in per_seed]
+    header = ["combination"] + [name for _, name, _ in QUANTITIES] + [f"held % seed {s}" for s in seeds]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for combination, entry in over.items():
+        held = [f"{100 * v:.1f}" for v in entry["success_rate"]["values"]]
+        cells = [_cell(entry[key], scale) for key, _, scale in QUANTITIES]
+        lines.append("| " + " | ".join([combination, *cells, *held]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def reach_targets(folder, targets, steps: int | None = None, combination: str = "neat_pa+neat_aa_working") -> dict:
+    """``runner.reach_targets`` for a run of one seed or of several. For several, ``per_seed`` holds each
+    seed's {"seed", "targets", "summary"}, and the top-level ``targets`` and ``summary`` are the pooled view:
+    every seed's reaches together (each target row names its seed)."""
+    folder = pathlib.Path(folder)
+    config = runner.config_as_run(folder)
+    if not getattr(config, "seeds", ()):
+        return runner.reach_targets(folder, targets, steps, combination)
+    per_seed = []
+    for seed in config.seeds:
+        if not (seed_folder(folder, seed) / runner.CONFIG_AS_RUN).exists():
+            raise runner.RunError(f"{folder}: seed {seed} has not started (no {SEEDS_DIR}/seed{seed}); run it "
+                                  "with --resume first")
+        result = runner.reach_targets(seed_folder(folder, seed), targets, steps, combination)
+        per_seed.append({"seed": seed, "targets": result["targets"], "summary": result["summary"]})
+    pooled = [{**row, "seed": entry["seed"]} for entry in per_seed for row in entry["targets"]]
+    return {**{k: v for k, v in result.items() if k not in ("targets", "summary")}, "run": str(folder),
+            "seeds": list(config.seeds), "targets": pooled, "summary": reach.summarise(pooled),
+            "per_seed": per_seed}
