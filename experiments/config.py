@@ -10,7 +10,7 @@ prefixed here with the dotted path).
 The top-level `experiment` key selects the experiment kind; `EXPERIMENTS` maps each kind to its schema and
 the function that runs it ("module:function", imported on use). To add a kind: write its schema (a frozen
 dataclass deriving from `ExperimentConfig`, with `option` fields) and its runner `run(folder, config,
-progress)`, and add one line to `EXPERIMENTS`. `key_table(kind)` documents every key (README).
+progress)`, and add one line to `EXPERIMENTS`. `key_table(kind)` documents every key (docs/configuration.md).
 
 Kind "reach" (issue 4): build the training sets, evolve the Position-Angle network and the Angle-Activation
 network(s) with NEAT (a schedule of fitness stages each), evaluate closed-loop reaching on held-out targets
@@ -790,7 +790,7 @@ def key_rows(cls, instance=None, prefix: str = "", seen=None) -> list[tuple[str,
 
 
 def key_table(kind: str = "reach") -> str:
-    """The Markdown table of every key of experiment `kind` with its default and doc (for the README)."""
+    """The Markdown table of every key of experiment `kind` with its default and doc (docs/configuration.md)."""
     lines = ["| key | default | meaning |", "|---|---|---|"]
     for key, default, doc in key_rows(schema(kind)):
         lines.append(f"| `{key}` | `{default.replace('|', '&#124;')}` | {doc.replace('|', '&#124;')} |")

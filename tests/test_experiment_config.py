@@ -229,9 +229,11 @@ def test_every_key_has_a_doc_and_its_default_is_a_toml_literal_of_it():
             "datasets.closed_loop_reaches.seed", "run.checkpoint_every"} <= keys
 
 
-def test_readme_key_table_is_up_to_date_with_the_schema():
-    text = (ROOT / "README.md").read_text()
-    match = re.search(r"<!-- config-keys: reach -->\n(.*?)<!-- end config-keys: reach -->", text, flags=re.S)
-    assert match, "README lacks the generated key table of the reach experiment"
-    assert match.group(1) == schema.key_table("reach"), (
-        "README key table is stale: regenerate it with `python -m experiments config-doc`")
+@pytest.mark.parametrize("kind", ["reach", "table1", "claims"])
+def test_the_documented_key_tables_are_up_to_date_with_the_schemas(kind):
+    text = (ROOT / "docs" / "configuration.md").read_text()
+    match = re.search(rf"<!-- config-keys: {kind} -->\n(.*?)<!-- end config-keys: {kind} -->", text, flags=re.S)
+    assert match, f"docs/configuration.md lacks the generated key table of the {kind} experiment"
+    assert match.group(1) == schema.key_table(kind), (
+        f"docs/configuration.md's {kind} table is stale: regenerate it with `python -m experiments config-doc "
+        f"--experiment {kind}`")
