@@ -4,6 +4,7 @@
     state = neat.init(seed=0)
     nets = neat.networks(state)               # device arrays of every genome
     state, info = neat.tell(state, fitness)   # fitness: (P,) array, maximised
+    y = evaluate_genome(neat.best(state), x)  # one genome: x (batch, I) -> (batch, O)
 """
 
 from jaxneat.activations import ACTIVATION_NAMES, activation_index
@@ -11,6 +12,7 @@ from jaxneat.batch import BatchNetworks, NEATBatch
 from jaxneat.checkpoint import load_checkpoint, save_checkpoint
 from jaxneat.config import PRESETS, ConfigError, NEATConfig
 from jaxneat.draw import draw
+from jaxneat.evaluate import evaluate_genome, genome_network
 from jaxneat.genome import (
     NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome, Population, concatenate, validate,
 )
@@ -29,6 +31,7 @@ __all__ = [
     "load_checkpoint", "save_checkpoint",
     "PRESETS", "ConfigError", "NEATConfig",
     "draw",
+    "evaluate_genome", "genome_network",
     "NODE_BIAS", "NODE_HIDDEN", "NODE_INPUT", "NODE_OUTPUT", "Genome", "Population", "concatenate", "validate",
     "genome_from_dict", "genome_to_dict", "load_genome", "save_genome",
     "InnovationRecord",
