@@ -353,12 +353,9 @@ def load_features(path):
 
 def single_network(genome, neat_config):
     """The compiled network of one genome (`jaxneat.network.Networks` without the population axis)."""
-    import jax
+    from jaxneat import NEAT, genome_network
 
-    from jaxneat import NEAT, Population, compile_networks
-
-    nets = compile_networks(Population.from_genomes([genome]), activations=NEAT(neat_config).activations)
-    return jax.tree.map(lambda a: a[0], nets)
+    return genome_network(genome, NEAT(neat_config).activations)
 
 
 def controller_files(folder, name: str) -> tuple[pathlib.Path, pathlib.Path]:

@@ -48,14 +48,12 @@ import json
 import pathlib
 import time
 
-import jax
 import numpy as np
 
 import jaxarm
 from experiments import control, datasets, features, reach, reference, tasks
 from jaxneat.config import NEATConfig
-from jaxneat.genome import Population
-from jaxneat.network import compile_networks
+from jaxneat.evaluate import genome_network
 from jaxneat.neat import NEAT
 from jaxneat.report import Reporter
 
@@ -89,11 +87,10 @@ def evolve(name, config, task, generations, seed):
     best = result.best
     print(f"  {name}: best fitness {best.fitness:.4f}, {best.num_hidden} hidden, {best.num_enabled} enabled "
           f"connections, {time.perf_counter() - start:.0f} s", flush=True)
-    nets = compile_networks(Population.from_genomes([best]), activations=neat.activations)
     info = {"best_fitness": best.fitness, "hidden_nodes": best.num_hidden, "enabled_connections": best.num_enabled,
             "generations": generations, "population": config.pop_size,
             "training_seconds": time.perf_counter() - start}
-    return jax.tree.map(lambda a: a[0], nets), info
+    return genome_network(best, neat.activations), info
 
 
 def measure(p, name, position_angle, angle_activation, targets, starts, results):
