@@ -1,9 +1,7 @@
-"""The README's jaxarm section: its example code block runs as written, and the API it lists exists."""
+"""The README's jaxarm section: the API it lists exists (its example block runs in tests/test_readme.py)."""
 
 import pathlib
 import re
-
-import jax.numpy as jnp
 
 import jaxarm
 
@@ -13,19 +11,6 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 def jaxarm_section():
     text = (ROOT / "README.md").read_text()
     return text.split("<!-- section: jaxarm -->", 1)[1].split("<!-- end section: jaxarm -->", 1)[0]
-
-
-def test_readme_example_runs(capsys):
-    blocks = re.findall(r"```python\n(.*?)\n```", jaxarm_section(), flags=re.S)
-    assert len(blocks) == 1
-    namespace = {}
-    exec(compile(blocks[0], "README.md (jaxarm example)", "exec"), namespace)
-    assert namespace["tracks"].theta.shape == (64, 10, 3)
-    assert namespace["hands"].shape == (64, 10, 2)
-    activations = namespace["activations"]
-    assert activations.shape == (64, 9) and float(activations.min()) >= 0 and float(activations.max()) <= 1
-    assert float(jnp.abs(namespace["torques"] - namespace["wanted"]).max()) < 0.1  # N m
-    assert "largest torque error over 64 postures" in capsys.readouterr().out
 
 
 def test_every_function_in_the_api_table_exists():

@@ -1,7 +1,13 @@
-"""The README's Quickstart and .ci/run must stay in agreement: CI runs exactly the README's test command."""
+"""The README as a new user meets it: the Quickstart agrees with .ci/run, and every fenced python block runs as
+written, on its own, in a fresh Python process, and prints what it promises."""
 
+import os
 import pathlib
 import re
+import subprocess
+import sys
+
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -23,3 +29,81 @@ def test_ci_runs_the_readme_test_command():
     assert "pytest" in test_command
     ci_lines = (ROOT / ".ci" / "run").read_text().splitlines()
     assert test_command in ci_lines
+
+
+def python_blocks():
+    """Every fenced python block of the README, in order (indented ones too)."""
+    return re.findall(r"^[ \t]*```python\n(.*?)\n[ \t]*```", (ROOT / "README.md").read_text(), flags=re.S | re.M)
+
+
+def numbers(pattern, text):
+    return [float(v) for v in re.findall(pattern, text)]
+
+
+def check_arm_example(out):
+    (error,) = numbers(r"largest torque error over 64 postures: ([\d.]+) N m", out)
+    assert error < 0.1  # N m: the static optimisation converges to well within this of the wanted torque
+
+
+def check_xor_run(out):
+    assert re.search(r"^gen +0 \| best ", out, flags=re.M)  # the default reporter's line per generation
+    (best,) = numbers(r"best genome: fitness ([\d.]+), \d+ hidden nodes", out)
+    assert 3.0 < best <= 4.0  # 3.0 is every output at 0.5; 4.0 a perfect XOR
+
+
+def check_drive_it_yourself(out):
+    assert len(re.findall(r"^gen +\d+ \| best ", out, flags=re.M)) == 10
+    match = re.search(r"champion: \[([^\]]*)\] fitness ([\d.]+)", out)
+    assert match, out
+    outputs = [float(v) for v in match.group(1).split()]
+    assert len(outputs) == 4 and all(0 <= o <= 1 for o in outputs)  # the paper preset's sigmoid
+    # The champion evaluated alone gives back the fitness the population evaluation gave it; the outputs are
+    # printed to 3 decimals, so each squared error is off by at most about 2 * 0.0005.
+    recomputed = 4 - sum((o - t) ** 2 for o, t in zip(outputs, (0, 1, 1, 0)))
+    assert abs(recomputed - float(match.group(2))) < 4 * 2 * 0.0005 + 1e-4
+
+
+def check_neat_batch(out):
+    runs = re.findall(r"pop (\d+) seed (\d+): best fitness ([\d.]+), (\d+) generations", out)
+    assert [(size, seed) for size, seed, _, _ in runs] == [("20", "0"), ("20", "1"), ("50", "0"), ("50", "1")]
+    assert all(0 < float(fitness) <= 1 and generations == "10" for _, _, fitness, generations in runs)
+
+
+def check_refinement(out):
+    mse = numbers(r"best MSE ([\d.]+) after 10 generations", out)
+    assert len(mse) == 2 and all(0 <= m < 1 for m in mse)
+    assert "plain NEAT: best MSE" in out and "refined: best MSE" in out
+    (kept,) = numbers(r"refined genomes kept: (\d+)", out)
+    assert kept >= 1  # Adam on the MSE improves some champion of a species within 50 steps
+
+
+# One entry per python block of the README, in order: (what it is, check of its stdout, code run after it in
+# the same process to check its variables).
+BLOCKS = [
+    ("jaxarm: batched simulation and static optimisation", check_arm_example,
+     "assert tracks.theta.shape == (64, 10, 3) and hands.shape == (64, 10, 2)\n"
+     "assert activations.shape == (64, 9)\n"
+     "assert 0 <= float(activations.min()) and float(activations.max()) <= 1\n"),
+    ("jaxneat: XOR with NEAT.run", check_xor_run, ""),
+    ("jaxneat: drive it yourself, one genome", check_drive_it_yourself, ""),
+    ("table1: NEATBatch", check_neat_batch, ""),
+    ("claims: gradient refinement", check_refinement, ""),
+]
+
+
+def test_every_python_block_has_a_check():
+    assert len(python_blocks()) == len(BLOCKS)
+
+
+@pytest.mark.parametrize("index", range(len(BLOCKS)), ids=[name for name, _, _ in BLOCKS])
+def test_python_block_runs_on_its_own(index, tmp_path):
+    name, check, after = BLOCKS[index]
+    script = tmp_path / "block.py"
+    script.write_text(python_blocks()[index] + "\n\n" + after)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    # A fresh interpreter in an empty folder: the block gets nothing this test process has imported or defined.
+    # The timeout only stops a hung block; it is far above the blocks' run time on a loaded machine.
+    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=900)
+    assert done.returncode == 0, f"README block '{name}' failed:\n{done.stderr[-3000:]}"
+    check(done.stdout)
