@@ -52,7 +52,7 @@ def check_xor_run(out):
 
 
 def check_drive_it_yourself(out):
-    assert len(re.findall(r"^gen +\d+ \| best ", out, flags=re.M)) == 10
+    assert len(re.findall(r"^gen +\d+ \| best ", out, flags=re.M)) == 5
     match = re.search(r"champion: \[([^\]]*)\] fitness ([\d.]+)", out)
     assert match, out
     outputs = [float(v) for v in match.group(1).split()]
@@ -70,11 +70,11 @@ def check_neat_batch(out):
 
 
 def check_refinement(out):
-    mse = numbers(r"best MSE ([\d.]+) after 10 generations", out)
-    assert len(mse) == 2 and all(0 <= m < 1 for m in mse)
-    assert "plain NEAT: best MSE" in out and "refined: best MSE" in out
-    (kept,) = numbers(r"refined genomes kept: (\d+)", out)
-    assert kept >= 1  # Adam on the MSE improves some champion of a species within 50 steps
+    match = re.search(r"best MSE ([\d.]+) after 10 generations, (\d+) refined kept", out)
+    assert match, out
+    # The targets' variance is about 0.08: a useful fit is well below it.
+    assert 0 <= float(match.group(1)) < 0.08
+    assert int(match.group(2)) >= 1  # Adam on the MSE improves some species' best genome within 50 steps
 
 
 # One entry per python block of the README, in order: (what it is, check of its stdout, code run after it in
