@@ -6,6 +6,7 @@ import pathlib
 import re
 import subprocess
 import sys
+import textwrap
 
 import pytest
 
@@ -33,7 +34,8 @@ def test_ci_runs_the_readme_test_command():
 
 def python_blocks():
     """Every fenced python block of the README, in order (indented ones too)."""
-    return re.findall(r"^[ \t]*```python\n(.*?)\n[ \t]*```", (ROOT / "README.md").read_text(), flags=re.S | re.M)
+    text = (ROOT / "README.md").read_text()
+    return [textwrap.dedent(b) for b in re.findall(r"^[ \t]*```python\n(.*?)\n[ \t]*```", text, flags=re.S | re.M)]
 
 
 def numbers(pattern, text):
