@@ -10,6 +10,7 @@ import math
 import pathlib
 import sys
 
+from experiments import compile_cache
 from experiments.config import ConfigError
 
 CONFIGS = pathlib.Path(__file__).resolve().parent / "configs"
@@ -244,6 +245,7 @@ def add_arm_demo(subparsers):
 
 def build_parser():
     parser = argparse.ArgumentParser(prog="python -m experiments", description=__doc__.splitlines()[0])
+    compile_cache.add_argument(parser)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
     for add in (add_run, add_list, add_reach, add_show, add_config_doc, add_arm_demo):
         add(subparsers)
@@ -254,6 +256,7 @@ def main(argv=None):
     from experiments.runner import RunError
 
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    compile_cache.configure(args)
     try:
         return args.run(args)
     except (ConfigError, UsageError, RunError) as error:

@@ -243,7 +243,7 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
                 and entries(s)[-1]["best_fitness"] >= stage.fitness_threshold)
             while not done(state):
                 start = time.perf_counter()
-                nets = neat.networks(state)  # from the population alone (no grow_from): the same after a resume
+                nets = neat.networks(state)  # from the population alone: the same after a resume
                 fitness = np.asarray(task(nets))
                 state, info = neat.tell(state, fitness, eval_seconds=time.perf_counter() - start)
                 entry = {**info, "stage": f"{name}.{key}",

@@ -249,10 +249,9 @@ def evolve(rf, config, task, budget) -> dict:
         states = batch.init([seed for _, seed in plan])
     rf.say(f"[table1] {len(plan)} runs ({len(config.sizes)} sizes x {config.seeds} seeds), "
            f"{sum(size for size, _ in plan)} genomes per generation, {len(batch.devices)} device(s)")
-    nets = None
     while states[0].generation < config.generations:
         start = time.perf_counter()
-        states, infos, nets, step_timing = batch.step(states, task.outputs, task.score, grow_from=nets)
+        states, infos, _, step_timing = batch.step(states, task.outputs, task.score)
         for key, value in step_timing.items():
             timing[key] += value
         timing["wall_s"] += time.perf_counter() - start

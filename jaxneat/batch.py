@@ -7,18 +7,19 @@ unchanged), while the genomes of all runs are evaluated in ONE jitted call per g
 1. host: the populations are stacked along the genome axis (``jaxneat.genome.concatenate``, padded to the
    largest node and connection capacity), padded with copies of the first genome to a multiple of the
    device count D, and cut into D equal shards, each compiled by ``compile_networks`` to the same static
-   sizes (levels, packed list sizes; a shard that needs less is recompiled to the largest);
+   sizes (the list sizes reserved for the shard size and capacities; should a shard outgrow them, every
+   shard is compiled to the largest);
 2. device: the shards are one ``Networks`` whose genome axis is sharded over a 1-D ``jax.sharding.Mesh``
    (``NamedSharding``, axis "genomes"), and ``jax.shard_map`` runs the user's fitness function on every
-   device's own shard (each shard's packed lists index only its own genomes, so no device reads another's);
+   device's own shard (each shard's list entries index only its own genomes, so no device reads another's);
 3. host: the outputs (D * shard, ...) are cut back into the runs' slices, scored (``score_fn``, NumPy) and
    given to each run's ``tell``.
 
 A genome's network outputs do not depend on which genomes it is compiled with, so with the fitness finished
 on the host a batched run gives exactly the same states as the same run alone with the same seed, and the
-sharded call the same outputs as one device. The evaluator is jitted once per array shape (per function): the combined population size is fixed,
-the capacities grow in powers of two and ``grow_from`` keeps the packed sizes from shrinking, so a sweep
-compiles a handful of times, not once per run, seed or generation.
+sharded call the same outputs as one device. The evaluator is jitted once per array shape (per function):
+the combined population size is fixed and the shapes follow the capacities (reserved at init), so a sweep
+compiles once, plus once per capacity growth, not per run, seed or generation.
 
     batch = NEATBatch([NEAT(config_50), NEAT(config_100)] * 10)   # one NEAT per run
     states = batch.init(seeds=range(20))
@@ -28,6 +29,7 @@ compiles a handful of times, not once per run, seed or generation.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
@@ -39,19 +41,17 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxneat.genome import concatenate
 from jaxneat.neat import NEAT, NEATState
-from jaxneat.network import Networks, compile_networks
+from jaxneat.network_build import ListSizes, Networks, compile_networks, default_depth_capacity, list_capacities
 
 AXIS = "genomes"
 
 
 class BatchNetworks(NamedTuple):
-    """The compiled genomes of every run: ``nets`` (the sharded device arrays, D * shard genomes), the run
-    slices ``offsets`` (R + 1,) into its genome axis, and ``floor``, one shard's ``Networks`` (what
-    ``grow_from`` of the next generation reads)."""
+    """The compiled genomes of every run: ``nets`` (the sharded device arrays, D * shard genomes) and the run
+    slices ``offsets`` (R + 1,) into its genome axis."""
 
     nets: Networks
     offsets: np.ndarray
-    floor: Networks
 
 
 class NEATBatch:
@@ -67,6 +67,8 @@ class NEATBatch:
             raise ValueError(f"neats: every run must share num_inputs, num_outputs and bias_node; got "
                              f"{sorted(layouts)}")
         self.activations = tuple(sorted({a for n in self.neats for a in n.activations}))
+        depths = {n.depth_capacity for n in self.neats}
+        self.depth_capacity = None if depths == {None} else max(d or 0 for d in depths) or None
         self.devices = tuple(jax.devices() if devices is None else devices)
         self.mesh = Mesh(np.array(self.devices), (AXIS,))
         self.sharding = NamedSharding(self.mesh, PartitionSpec(AXIS))
@@ -84,7 +86,7 @@ class NEATBatch:
             raise ValueError(f"seeds: expected {self.size} seeds (one per run), got {len(seeds)}")
         return tuple(neat.init(int(seed)) for neat, seed in zip(self.neats, seeds))
 
-    def networks(self, states: Sequence[NEATState], grow_from: BatchNetworks | None = None) -> BatchNetworks:
+    def networks(self, states: Sequence[NEATState]) -> BatchNetworks:
         """Compile every run's population into one sharded ``Networks`` (module docstring, step 1)."""
         states = self._check_states(states)
         sizes = np.array([s.population.size for s in states])
@@ -94,16 +96,21 @@ class NEATBatch:
         shard = -(-int(offsets[-1]) // D)
         rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
         parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in range(D)]
-        floor = None if grow_from is None else grow_from.floor
-        compiled = []
-        for part in parts:  # each grows from the last: the last shard has every shard's largest sizes
-            floor = compile_networks(part, activations=self.activations, grow_from=floor)
-            compiled.append(floor)
-        sizes_of = lambda nets: (nets.levels, nets.list_sizes)
-        compiled = [nets if sizes_of(nets) == sizes_of(floor) else
-                    compile_networks(part, activations=self.activations, grow_from=floor)
+        compile_part = lambda part, sizes=None: compile_networks(
+            part, activations=self.activations, depth_capacity=self.depth_capacity, min_sizes=sizes)
+        compiled = [compile_part(part) for part in parts]
+        largest = ListSizes(*(max(sizes) for sizes in zip(*(dataclasses.astuple(n.sizes) for n in compiled))))
+        compiled = [nets if nets.sizes == largest else compile_part(part, largest)
                     for part, nets in zip(parts, compiled)]
-        return BatchNetworks(self._assemble(compiled), offsets, floor)
+        return BatchNetworks(self._assemble(compiled), offsets)
+
+    def networks_grown(self, nets: BatchNetworks) -> bool:
+        """Whether a shard outgrew the list sizes reserved for its size and capacities (a new compile)."""
+        shard = nets.nets.size // len(self.devices)
+        N, C = nets.nets.node_bias.shape[1], nets.nets.conn_weight.shape[1]
+        n_fixed = nets.nets.num_fixed_inputs + nets.nets.num_outputs
+        depth = self.depth_capacity or default_depth_capacity(N, n_fixed)
+        return nets.nets.sizes != list_capacities(shard, N, C, n_fixed, nets.nets.num_outputs, depth)
 
     def _assemble(self, shards: list[Networks]) -> Networks:
         """One ``Networks`` of D shards, shard d on device d (the genome axis sharded over the mesh)."""
@@ -145,19 +152,21 @@ class NEATBatch:
         out = jax.device_get(self.evaluator(device_fn)(nets.nets))
         return [jax.tree.map(lambda leaf: leaf[a:b], out) for a, b in zip(nets.offsets[:-1], nets.offsets[1:])]
 
-    def tell(self, states: Sequence[NEATState], fitness: Sequence, eval_seconds: float | None = None):
+    def tell(self, states: Sequence[NEATState], fitness: Sequence, eval_seconds: float | None = None,
+             networks_grown: bool | None = None):
         """Every run's ``tell`` on its own fitness; ``eval_seconds`` (of the shared evaluation) is split among
-        the runs in proportion to their genomes. Returns (states, infos)."""
+        the runs in proportion to their genomes; ``networks_grown`` (``networks_grown(nets)``) goes to every
+        run's ``info``. Returns (states, infos)."""
         states = self._check_states(states)
         if len(fitness) != self.size:
             raise ValueError(f"fitness: expected {self.size} arrays (one per run), got {len(fitness)}")
         total = sum(s.population.size for s in states)
-        out = [neat.tell(state, f, None if eval_seconds is None else eval_seconds * state.population.size / total)
+        out = [neat.tell(state, f, None if eval_seconds is None else eval_seconds * state.population.size / total,
+                         networks_grown=networks_grown)
                for neat, state, f in zip(self.neats, states, fitness)]
         return tuple(s for s, _ in out), [info for _, info in out]
 
-    def step(self, states: Sequence[NEATState], device_fn: Callable, score_fn: Callable | None = None,
-             grow_from: BatchNetworks | None = None):
+    def step(self, states: Sequence[NEATState], device_fn: Callable, score_fn: Callable | None = None):
         """One generation of every run: compile, evaluate in one call, tell each run.
 
         The fitness of run r is ``score_fn(outputs_r)`` (host, NumPy) of its slice of ``device_fn``'s
@@ -167,12 +176,13 @@ class NEATBatch:
         timing), timing = {"compile_s", "eval_s", "reproduction_s"}: host compile, device evaluation with
         the scoring, and all runs' ``tell``."""
         start = time.perf_counter()
-        nets = self.networks(states, grow_from)
+        nets = self.networks(states)
         compiled = time.perf_counter()
         outputs = self.evaluate(device_fn, nets)
         fitness = outputs if score_fn is None else [score_fn(o) for o in outputs]
         evaluated = time.perf_counter()
-        states, infos = self.tell(states, fitness, eval_seconds=evaluated - start)
+        states, infos = self.tell(states, fitness, eval_seconds=evaluated - start,
+                                  networks_grown=self.networks_grown(nets))
         timing = {"compile_s": compiled - start, "eval_s": evaluated - compiled,
                   "reproduction_s": time.perf_counter() - evaluated}
         return states, infos, nets, timing
@@ -185,9 +195,8 @@ class NEATBatch:
         if (seeds is None) == (states is None):
             raise ValueError("run: pass exactly one of seeds and states")
         states = self.init(seeds) if states is None else self._check_states(states)
-        nets = None
         for _ in range(generations):
-            states, infos, nets, timing = self.step(states, device_fn, score_fn, grow_from=nets)
+            states, infos, _, timing = self.step(states, device_fn, score_fn)
             if on_generation is not None:
                 on_generation(states, infos, timing)
         return states

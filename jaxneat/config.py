@@ -21,6 +21,10 @@ import tomllib
 from typing import Any
 
 from jaxneat.activations import ACTIVATION_NAMES
+from jaxneat.genome import next_pow2
+
+HIDDEN_NODE_ROOM = 24  # hidden nodes the automatic node capacity holds (XOR: 32 slots; 21 -> 9 nets: 64)
+CONNS_PER_HIDDEN_NODE = 4  # connections the automatic connection capacity adds per hidden node of room
 
 
 class ConfigError(ValueError):
@@ -112,11 +116,16 @@ class NEATConfig:
     fitness_offset: str = "min"  # sharing uses fitness - offset: "zero" (fitness must be >= 0) or "min"
     reset_on_extinction: bool = False
 
-    # Padded capacities (0: automatic / unlimited).
+    # Padded capacities, reserved at init so that the evaluation's shapes stay fixed for the run (0: automatic,
+    # the next power of two holding the fixed nodes plus HIDDEN_NODE_ROOM hidden nodes, and the initial
+    # connections plus CONNS_PER_HIDDEN_NODE per hidden node); a genome that needs more grows the capacity to
+    # the next power of two, up to max_*_capacity (0: unlimited), beyond which the mutation is refused.
     initial_node_capacity: int = 0
     initial_conn_capacity: int = 0
     max_node_capacity: int = 0
     max_conn_capacity: int = 0
+    depth_capacity: int = 0  # deepest network evaluated without new shapes (0: automatic, the node capacity's
+    # bound, see jaxneat.network_build.default_depth_capacity; smaller makes jax.vmap(forward) faster)
 
     # Gradient refinement (jaxneat.refine; off while refine_every = 0): every refine_every generations the
     # refine_top best genomes of every species take refine_steps Adam steps on a differentiable loss.
@@ -133,6 +142,23 @@ class NEATConfig:
     @property
     def num_fixed_nodes(self) -> int:
         return self.num_inputs + int(self.bias_node) + self.num_outputs
+
+    @property
+    def num_initial_conns(self) -> int:
+        """Connections of the initial fully connected genome."""
+        return (self.num_inputs + int(self.bias_node)) * self.num_outputs
+
+    @property
+    def node_capacity(self) -> int:
+        """Node capacity reserved at init (``initial_node_capacity``, or automatic within the maximum)."""
+        automatic = next_pow2(self.num_fixed_nodes + HIDDEN_NODE_ROOM)
+        return self.initial_node_capacity or min(automatic, self.max_node_capacity or automatic)
+
+    @property
+    def conn_capacity(self) -> int:
+        """Connection capacity reserved at init (``initial_conn_capacity``, or automatic within the maximum)."""
+        automatic = next_pow2(self.num_initial_conns + CONNS_PER_HIDDEN_NODE * HIDDEN_NODE_ROOM)
+        return self.initial_conn_capacity or min(automatic, self.max_conn_capacity or automatic)
 
     def refine_due(self, generation: int) -> bool:
         """Whether generation ``generation`` gets gradient refinement (refine_every > 0 and divides it)."""
@@ -187,7 +213,7 @@ _NON_NEGATIVE = (
     "compatibility_disjoint_coefficient", "compatibility_weight_coefficient",
     "compatibility_normalize_min_genes", "target_num_species", "compatibility_threshold_step",
     "species_elitism", "elitism", "elitism_min_species_size", "initial_node_capacity",
-    "initial_conn_capacity", "max_node_capacity", "max_conn_capacity", "refine_every",
+    "initial_conn_capacity", "max_node_capacity", "max_conn_capacity", "depth_capacity", "refine_every",
 )
 _CHOICES = {
     "initial_connection": ("full",),
@@ -287,8 +313,7 @@ def _validate(c: NEATConfig) -> None:
     require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
     require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
     require(c.refine_top >= 1, "refine_top", "must be >= 1")
-    n_conns = (c.num_inputs + int(c.bias_node)) * c.num_outputs
-    for kind, needed in (("node", c.num_fixed_nodes), ("conn", n_conns)):
+    for kind, needed in (("node", c.num_fixed_nodes), ("conn", c.num_initial_conns)):
         initial, maximum = f"initial_{kind}_capacity", f"max_{kind}_capacity"
         require(getattr(c, initial) == 0 or getattr(c, initial) >= needed, initial,
                 f"must be 0 (automatic) or >= {needed}, the initial genome's {kind} genes")

@@ -22,10 +22,10 @@ import numpy as np
 from jaxneat import stagnation
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
-from jaxneat.genome import NODE_OUTPUT, Genome, Population, minimal_population, next_pow2
+from jaxneat.genome import NODE_OUTPUT, Genome, Population, minimal_population
 from jaxneat.innovation import InnovationRecord
 from jaxneat.mutation import sample_initial
-from jaxneat.network import compile_networks
+from jaxneat.network_build import Networks, compile_networks, reserved_sizes
 from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
 from jaxneat.species import SpeciesSet, speciate
 
@@ -88,10 +88,9 @@ class NEAT:
 
     def _minimal_genomes(self, rng: np.random.Generator, size: int) -> Population:
         c = self.config
-        n_conns = (c.num_inputs + int(c.bias_node)) * c.num_outputs
-        pop = minimal_population(size, c.num_inputs, c.num_outputs, c.bias_node,
-                                 c.initial_node_capacity or next_pow2(c.num_fixed_nodes + 1),
-                                 c.initial_conn_capacity or next_pow2(n_conns + 1))
+        n_conns = c.num_initial_conns
+        pop = minimal_population(size, c.num_inputs, c.num_outputs, c.bias_node, c.node_capacity,
+                                 c.conn_capacity)
         outputs = pop.node_kind == NODE_OUTPUT
         pop.node_activation[:, :c.num_fixed_nodes] = activation_index("identity")
         pop.node_activation[outputs] = activation_index(c.output_activation or c.activation_default)
@@ -104,13 +103,22 @@ class NEAT:
         """The population to evaluate (host arrays), e.g. to batch several runs into one evaluation."""
         return state.population
 
-    def networks(self, state: NEATState, grow_from=None):
-        """The device pytree of every genome's evaluation arrays (``jaxneat.network.compile_networks``).
+    @property
+    def depth_capacity(self) -> int | None:
+        """The config's ``depth_capacity`` (None: automatic)."""
+        return self.config.depth_capacity or None
 
-        ``grow_from``: the previous generation's networks, so that within a run the compiled shapes only
-        grow (and the evaluator compiles once per bucket).
-        """
-        return compile_networks(state.population, activations=self.activations, grow_from=grow_from)
+    def networks(self, state: NEATState) -> Networks:
+        """The device pytree of every genome's evaluation arrays (``jaxneat.network.compile_networks``). Its
+        shapes depend only on the config (and on capacities grown by mutations, ``info["grown_nodes"]``,
+        ``info["grown_conns"]``), so a jitted fitness compiles once per run, and once per process for
+        repeated runs of one config."""
+        return compile_networks(state.population, activations=self.activations,
+                                depth_capacity=self.depth_capacity)
+
+    def networks_grown(self, state: NEATState, nets: Networks) -> bool:
+        """Whether ``nets`` (of ``state``) outgrew the list sizes reserved for its capacities."""
+        return nets.sizes != reserved_sizes(state.population, self.depth_capacity)
 
     def best(self, state: NEATState) -> Genome:
         """The best genome of all evaluated generations (its ``fitness`` set)."""
@@ -119,13 +127,15 @@ class NEAT:
         return state.best_genome
 
     def tell(self, state: NEATState, fitness, eval_seconds: float | None = None,
-             refine_info: dict | None = None) -> tuple[NEATState, dict]:
+             refine_info: dict | None = None, networks_grown: bool | None = None) -> tuple[NEATState, dict]:
         """Give the fitness (P,) of ``state.population`` (maximised) and get the next generation.
 
         NaN or infinite fitness counts as the worst and is reported in ``info["nonfinite_fitness"]``; a
         fitness of the wrong length or dtype raises an error. ``refine_info``: what ``jaxneat.refine.refine``
         returned for this generation (required when the config's ``refine_every`` makes it due; merged into
-        ``info``).
+        ``info``). ``networks_grown``: whether the networks the fitness came from outgrew their reserved list
+        sizes (``networks_grown(state, nets)``; a new compile), reported as ``info["networks_grown"]`` (1 or 0;
+        None when not given).
         """
         start = time.perf_counter()
         c = self.config
@@ -188,6 +198,7 @@ class NEAT:
             "grown_nodes": counts.get("grown_nodes", 0),
             "grown_conns": counts.get("grown_conns", 0),
             "refused": counts.get("refused", 0),
+            "networks_grown": None if networks_grown is None else int(networks_grown),
             "nodes_added": counts.get("node_added", 0),
             "conns_added": counts.get("conn_added", 0),
             "conn_add_no_pair": counts.get("conn_add_no_pair", 0),
@@ -226,16 +237,17 @@ class NEAT:
         for reporter in reporters:
             reporter.start(self, state)
         solved = False
-        nets = None
         for _ in range(generations):
             start = time.perf_counter()
-            nets = self.networks(state, grow_from=nets)
+            nets = self.networks(state)
             fitness = np.asarray(fitness_fn(nets))
             eval_seconds = time.perf_counter() - start
             refine_info = None
             if self.config.refine_due(state.generation):
                 state, fitness, refine_info = refine.refine(self, state, fitness, refinement, fitness_fn, nets)
-            state, info = self.tell(state, fitness, eval_seconds=eval_seconds, refine_info=refine_info)
+            grown = self.networks_grown(state, nets)
+            state, info = self.tell(state, fitness, eval_seconds=eval_seconds, refine_info=refine_info,
+                                    networks_grown=grown)
             for reporter in reporters:
                 reporter.generation(self, state, info)
             if fitness_threshold is not None and info["best_fitness"] >= fitness_threshold:

@@ -26,11 +26,10 @@ Use ``NEAT.run(fitness_fn, generations, refinement=Refinement(loss_fn, data))``,
 ``neat.tell(state, fitness, refine_info=info)`` (``tell`` refuses a generation that is due for refinement
 without one, so a config asking for refinement is never silently ignored).
 The refined genomes are compiled as a sub-population padded to a power of two (at least 8) by repeating
-the first, and the loss sees them without the population-wide packed lists (``strip``): it evaluates each
-genome with ``jaxneat.network.forward`` (``forward_all``), so the compiled Adam loop depends only on the batch
-size, the capacities and the depth levels (grown from the last batch of the same size and capacities), and
-compiles a few times per run rather than per call. The refined fitness is scored on the generation's own
-compiled population with the refined parameters swapped in (no new compilation).
+the first; the loss evaluates each genome with ``jaxneat.network.forward`` (``forward_all``), so the
+compiled Adam loop depends only on the batch size, the capacities and the depth capacity, and compiles a
+few times per run rather than per call. The refined fitness is scored on the generation's own compiled
+population with the refined parameters swapped in (no new compilation).
 """
 
 from __future__ import annotations
@@ -50,26 +49,17 @@ from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, next_po
 from jaxneat.network import Networks, compile_networks, forward, with_parameters
 
 MIN_BATCH = 8
-# (batch size, node capacity, conn capacity, activations) -> the last compiled sub-population: compiled
-# shapes only (results do not depend on it), so repeated refinements reuse the compiled loop
-_LAST_COMPILED: dict = {}
 
 
 @dataclasses.dataclass(frozen=True)
 class Refinement:
     """What refinement trains on: ``loss_fn(nets, data) -> (P,)`` per-genome loss, differentiable in
     ``nets.conn_weight`` / ``nets.node_bias`` (a module-level function: it is static in the jitted loop),
-    and ``data``, a pytree of arrays (traced). ``nets`` come without packed lists (``strip``): evaluate
-    them with ``forward_all``. ``weighted_mse`` with ``(x, y, w)`` is the regression loss."""
+    and ``data``, a pytree of arrays (traced). Evaluate ``nets`` with ``forward_all``. ``weighted_mse``
+    with ``(x, y, w)`` is the regression loss."""
 
     loss_fn: Callable
     data: Any
-
-
-def strip(nets: Networks) -> Networks:
-    """``nets`` without the packed lists of ``forward_population`` (``forward`` does not use them), so
-    their sizes do not enter the compiled code's identity."""
-    return dataclasses.replace(nets, packed=None, list_sizes=(0, 0, 0, 0))
 
 
 def forward_all(nets: Networks, x) -> jax.Array:
@@ -147,12 +137,10 @@ def refine_population(population: Population, config, activations, refinement: R
     n = population.size
     padded = max(MIN_BATCH, next_pow2(n))
     batch = population.take(np.r_[np.arange(n), np.zeros(padded - n, np.int64)])
-    key = (padded, batch.node_capacity, batch.conn_capacity, tuple(activations))
-    nets = compile_networks(batch, activations=activations, grow_from=_LAST_COMPILED.get(key))
-    _LAST_COMPILED[key] = nets
+    nets = compile_networks(batch, activations=activations, depth_capacity=config.depth_capacity or None)
     conn_mask, node_mask = gradient_masks(batch, config.refine_biases)
     weight, bias, before, after = _adam(
-        strip(nets), jnp.asarray(conn_mask), jnp.asarray(node_mask), refinement.data, refinement.loss_fn,
+        nets, jnp.asarray(conn_mask), jnp.asarray(node_mask), refinement.data, refinement.loss_fn,
         int(config.refine_steps), jnp.float32(config.refine_learning_rate),
         jnp.array([config.weight_min_value, config.weight_max_value], jnp.float32),
         jnp.array([config.bias_min_value, config.bias_max_value], jnp.float32))
@@ -211,5 +199,6 @@ def refine_genome(neat, genome: Genome, refinement: Refinement, fitness_fn: Call
     population.node_bias[:] = np.where(node, result["node_bias"], population.node_bias)
     if fitness_fn is None:
         return population.genome(0, fitness=genome.fitness)
-    fitness = fitness_fn(compile_networks(population, activations=neat.activations))
+    fitness = fitness_fn(compile_networks(population, activations=neat.activations,
+                                          depth_capacity=neat.depth_capacity))
     return population.genome(0, fitness=float(np.asarray(fitness)[0]))

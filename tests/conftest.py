@@ -1,11 +1,16 @@
 """Fixtures shared by the float64 arm tests (a module opts in with
-``pytestmark = pytest.mark.usefixtures("float64_enabled")``)."""
+``pytestmark = pytest.mark.usefixtures("float64_enabled")``). The command line's persistent compilation cache
+is off for the tests (also in their subprocesses), so they never write to the user's cache directory."""
 
-import jax
-import jax.numpy as jnp
-import pytest
+import os
 
-import jaxarm as ja
+os.environ["JAXNEAT_ARM_COMPILE_CACHE"] = "0"
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxarm as ja  # noqa: E402
 
 
 @pytest.fixture(scope="module")

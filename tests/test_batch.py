@@ -1,5 +1,5 @@
 """Batched independent NEAT runs (jaxneat.batch): a batched run equals the same runs alone, the evaluator
-compiles only for new shapes, the sharded call over 4 (host) devices equals one device, bad input errors."""
+compiles once for a sweep, the sharded call over 4 (host) devices equals one device, bad input errors."""
 
 import json
 import os
@@ -60,31 +60,27 @@ def test_a_batched_sweep_equals_its_runs_alone():
     assert not np.array_equal(together[0].population.conn_weight, together[1].population.conn_weight)
 
 
-def test_the_evaluator_compiles_only_for_new_shapes():
+def test_the_evaluator_compiles_once_for_every_run_and_generation():
     traces = []
-    listener = lambda name, *args, **kwargs: traces.append(name) if name.endswith("jaxpr_trace_duration") else None
-    device_fn = lambda nets: jnp.sum(forward_population(nets, X), axis=(1, 2))  # its own, never compiled before
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        n = neat(24)
-        batch = NEATBatch([n, n, n])
-        seen, compiling = set(), 0
-        for seeds in ([0, 1, 2], [3, 4, 5]):
-            states, nets = batch.init(seeds), None
-            for _ in range(8):
-                nets = batch.networks(states, grow_from=nets)
-                leaves, tree = jax.tree_util.tree_flatten(nets.nets)
-                signature = (tree, tuple((leaf.shape, leaf.dtype) for leaf in leaves))
-                before = len(traces)
-                fitness = batch.evaluate(device_fn, nets)
-                traced = len(traces) > before
-                assert traced == (signature not in seen)
-                compiling += traced
-                seen.add(signature)
-                states, _ = batch.tell(states, [f - f.min() for f in fitness])
-        assert compiling == len(seen) < 8  # 16 generations of 3 runs, a handful of shape buckets
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+
+    def device_fn(nets):  # its own, never compiled before
+        traces.append(1)
+        return jnp.sum(forward_population(nets, X), axis=(1, 2))
+
+    n = neat(24)
+    batch = NEATBatch([n, n, n])
+    compiles, grown = [], 0
+    for seeds in ([0, 1, 2], [3, 4, 5]):
+        before = len(traces)
+        states = batch.init(seeds)
+        for _ in range(8):
+            nets = batch.networks(states)
+            fitness = batch.evaluate(device_fn, nets)
+            states, infos = batch.tell(states, [f - f.min() for f in fitness])
+            grown += sum(info["grown_nodes"] + info["grown_conns"] for info in infos)
+        compiles.append(len(traces) - before)
+    assert sum(s.population.hidden_count().sum() for s in states) > 0
+    assert compiles[0] <= 1 + grown and compiles[0] <= 2 and compiles[1] == 0
 
 
 SHARDED = textwrap.dedent("""
@@ -128,7 +124,10 @@ def test_the_sharded_call_over_four_devices_equals_one_device():
     assert four["devices"] == 4 and one["devices"] == 1
     assert four["genomes"] == 52 and one["genomes"] == 51  # 51 genomes padded to a multiple of 4
     assert [np.shape(o) for o in four["outputs"]] == [(21, 10, 3), (30, 10, 3)]
-    assert four["outputs"] == one["outputs"]
+    # A shard of 13 genomes and one of 51 are different XLA programs (operand sizes pick the CPU kernels),
+    # so the outputs agree to float32 rounding, not bit for bit; every output lies in [0, 1].
+    for a, b in zip(four["outputs"], one["outputs"]):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
 
 
 def test_bad_input_is_an_error():

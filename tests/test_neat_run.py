@@ -1,5 +1,5 @@
-"""The NEAT loop: determinism, bit-exact checkpoint resume, bad input, the run API, one compilation per shape
-bucket, batched runs, and XOR solved for fixed seeds."""
+"""The NEAT loop: determinism, bit-exact checkpoint resume, bad input, the run API, one compilation per run,
+batched runs, and XOR solved for fixed seeds."""
 
 import dataclasses
 import io
@@ -11,7 +11,7 @@ import pytest
 
 from jaxneat import (
     NEAT, Checkpointer, CompleteExtinctionError, NEATConfig, Population, StdOutReporter, compile_networks,
-    concatenate, forward_population, load_checkpoint, load_genome, replace_parameters, save_checkpoint,
+    concatenate, forward, forward_population, load_checkpoint, load_genome, replace_parameters, save_checkpoint,
     save_genome, validate,
 )
 
@@ -191,31 +191,39 @@ def test_run_api_reporter_and_threshold(capsys, tmp_path):
         neat.best(neat.init(0))
 
 
-def test_evaluator_compiles_once_per_shape_bucket_across_generations_and_seeds():
-    traces = []
-    listener = lambda name, *args, **kwargs: traces.append(name) if name.endswith("jaxpr_trace_duration") else None
-    # A jitted function of its own, so shapes compiled by other tests do not count as seen here.
-    evaluate = jax.jit(lambda nets: jnp.sum(forward_population(nets, XOR_X), axis=(1, 2)))
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        neat = NEAT(PAPER.replace(node_add_prob=0.1, conn_add_prob=0.2))
-        seen, compiling_generations = set(), 0
-        for seed in (0, 1):
-            state, nets = neat.init(seed), None
-            for _ in range(10):
-                nets = neat.networks(state, grow_from=nets)
-                leaves, tree = jax.tree_util.tree_flatten(nets)
-                signature = (tree, tuple((leaf.shape, leaf.dtype) for leaf in leaves))
-                before = len(traces)
-                fitness = np.asarray(evaluate(nets))
-                traced = len(traces) > before
-                assert traced == (signature not in seen)  # compiles exactly when the shapes are new
-                compiling_generations += traced
-                seen.add(signature)
-                state, _ = neat.tell(state, fitness - fitness.min())
-        assert compiling_generations == len(seen) < 20
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+def test_a_users_fitness_compiles_once_per_run_and_never_in_a_second_run():
+    """With the default capacities the networks keep their shapes while the topology grows deep: a user's
+    jitted fitness, through forward_population or jax.vmap(forward), compiles once per run (once more per
+    growth, which info counts) and not at all in a second run of the same config in the same process."""
+    traces = {"forward_population": 0, "vmap(forward)": 0}
+
+    @jax.jit  # functions of their own, so compiles by other tests do not count
+    def by_population(nets):
+        traces["forward_population"] += 1
+        return jnp.sum(forward_population(nets, XOR_X), axis=(1, 2))
+
+    @jax.jit
+    def by_vmap(nets):
+        traces["vmap(forward)"] += 1
+        return jnp.sum(jax.vmap(forward, in_axes=(0, None))(nets, XOR_X), axis=(1, 2))
+
+    neat = NEAT(config(node_add_prob=0.1, conn_add_prob=0.2))
+    runs = []
+    for seed in (0, 0):
+        before, depths, grown = dict(traces), [], 0
+        state = neat.init(seed)
+        for _ in range(60):
+            nets = neat.networks(state)
+            fitness = np.asarray(by_population(nets))
+            np.testing.assert_allclose(by_vmap(nets), fitness, rtol=1e-5, atol=1e-5)
+            depths.append(int(np.max(nets.depth)))
+            state, info = neat.tell(state, fitness - fitness.min(), networks_grown=neat.networks_grown(state, nets))
+            grown += info["grown_nodes"] + info["grown_conns"] + info["networks_grown"]
+        runs.append(({k: traces[k] - before[k] for k in traces}, depths, grown))
+    (first, depths, grown), (second, _, _) = runs
+    assert depths[0] == 1 and max(depths) >= 6  # the topology did grow deep
+    assert first["forward_population"] == first["vmap(forward)"] == 1 + grown <= 2
+    assert second == {"forward_population": 0, "vmap(forward)": 0}
 
 
 def test_batched_runs_match_runs_alone():
@@ -231,9 +239,9 @@ def test_batched_runs_match_runs_alone():
 def test_xor_solved_within_a_small_budget(seed):
     """Paper preset, paper criterion: every output on the right side of 0.5."""
     neat = NEAT(PAPER)
-    state, nets = neat.init(seed), None
+    state = neat.init(seed)
     for generation in range(150):
-        nets = neat.networks(state, grow_from=nets)
+        nets = neat.networks(state)
         out = np.asarray(xor_outputs(nets))
         if np.any(np.all((out > 0.5) == (XOR_Y > 0.5), axis=1)):
             return

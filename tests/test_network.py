@@ -11,10 +11,9 @@ import pytest
 from jaxneat.activations import ACTIVATION_NAMES
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
 from jaxneat.network import (
-    bucket,
     compile_networks,
-    list_size,
     node_depths,
+    reserved_sizes,
     forward,
     forward_population,
     population_loss,
@@ -165,8 +164,8 @@ def test_minimal_genomes_have_only_padding_in_the_lists():
     rng = np.random.default_rng(4)
     pop = minimal_population(rng, 6, 4, 3)
     nets = compile_networks(pop)
-    lists = nets.packed
-    assert np.all(np.asarray(lists.final_conn) == -1) and np.all(np.asarray(lists.levels.conn) == -1)
+    assert np.all(np.asarray(nets.conn_final_entry) == -1) and np.all(np.asarray(nets.conn_level_entry) == -1)
+    assert np.all(np.asarray(nets.node_pool) == -1) and np.all(np.asarray(nets.levels) == 0)
     x = rng.normal(size=(5, 4)).astype(np.float32)
     expected = reference_population(pop, x)
     np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-4, atol=1e-4)
@@ -190,7 +189,7 @@ def test_population_covers_the_hard_cases():
             found["output_feeds_hidden"] |= any(
                 kind_of[a] == NODE_OUTPUT and kind_of[b] == NODE_HIDDEN
                 for a, b in zip(pop.conn_in[p][active[p]], pop.conn_out[p][active[p]]))
-        found["depth_above_3"] |= compile_networks(pop).levels >= 2
+        found["depth_above_3"] |= int(np.max(compile_networks(pop).levels)) >= 2
     assert all(found.values()), found
 
 
@@ -294,37 +293,50 @@ def shape_signature(nets):
     return jax.tree.structure(nets), tuple(leaf.shape for leaf in jax.tree.leaves(nets))
 
 
-def test_compiles_once_per_shape_bucket_across_generations_and_seeds():
-    """Different topologies of the same capacities share compiled code; shapes grow through buckets."""
+def test_shapes_depend_only_on_size_capacities_and_activations():
+    """Populations of different topologies and depths (one genome 1 deep, another 9) compile to the same
+    shapes, so one compiled function serves them all; a population needing more than the reserved lists
+    doubles them (logged), and the result stays exact."""
     population_loss._clear_cache()
     traces = []
 
     @jax.jit
     def traced_forward(nets, x):
         traces.append(1)
-        return forward_population(nets, x)
+        return forward_population(nets, x), jax.vmap(forward, in_axes=(0, None))(nets, x)
 
     x = np.ones((4, 3), np.float32)
-    signatures, sizes, topologies = [], [], set()
-    for seed in range(2):
-        nets = None
-        for generation in range(5):
-            rng = np.random.default_rng(1000 * seed + generation)
-            pop = random_population(rng, 6, 3, 2, True, 16, 64, 4)
-            nets = compile_networks(pop, grow_from=nets)
-            signatures.append(shape_signature(nets))
-            sizes.append((nets.levels, *nets.list_sizes))
-            topologies.add((pop.conn_in.tobytes(), pop.conn_enabled.tobytes()))
-            traced_forward(nets, x)
-            population_loss(nets, x, np.zeros((4, 2), np.float32), squared_error, chunk_size=2)
-    assert len(topologies) == len(signatures) == 10
-    assert len(set(signatures)) < len(signatures)  # different topologies did share compiled code
-    assert len(traces) == len(set(signatures))
-    assert population_loss._cache_size() == len(set(signatures))
-    for run in (slice(0, 5), slice(5, 10)):  # within a run (grow_from) shapes and sizes never shrink
-        for earlier, later in zip(signatures[run], signatures[run][1:]):
-            assert all(a <= b for e, l in zip(earlier[1], later[1]) for a, b in zip(e, l))
-        assert np.all(np.diff(np.array(sizes[run]), axis=0) >= 0)
+    signatures, depths, topologies = set(), set(), set()
+    for seed in range(8):
+        rng = np.random.default_rng(1000 + seed)
+        pop = random_population(rng, 6, 3, 2, True, 16, 64, 1 + seed)
+        nets = compile_networks(pop)
+        signatures.add(shape_signature(nets))
+        depths.add(int(np.max(nets.depth)))
+        topologies.add((pop.conn_in.tobytes(), pop.conn_enabled.tobytes()))
+        traced_forward(nets, x)
+        population_loss(nets, x, np.zeros((4, 2), np.float32), squared_error, chunk_size=2)
+    assert len(topologies) == 8 and len(depths) >= 4 and len(signatures) == 1
+    assert len(traces) == 1 and population_loss._cache_size() == 1
+    assert nets.sizes == reserved_sizes(pop)
+
+
+def test_lists_double_when_a_population_needs_more_than_reserved(caplog):
+    rng = np.random.default_rng(21)
+    pop = random_population(rng, 6, 3, 2, True, 24, 160, 17, density=0.6)
+    reserve = reserved_sizes(pop)
+    tight = dataclasses.replace(reserve, level_width=1, level_conn_width=2, depth_capacity=3)
+    doubled = tight.doubled_until(dataclasses.replace(reserve, level_width=5, level_conn_width=2,
+                                                      depth_capacity=9))
+    assert (doubled.level_width, doubled.level_conn_width, doubled.depth_capacity) == (8, 2, 12)
+    with caplog.at_level("WARNING", logger="jaxneat"):
+        nets = compile_networks(pop, depth_capacity=3)
+    assert "lists grown" in caplog.text and nets.sizes.depth_capacity > 3
+    assert nets.sizes.depth_capacity >= int(np.max(nets.depth))
+    x = rng.normal(size=(5, 3)).astype(np.float32)
+    expected = reference_population(pop, x)
+    np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(jax.vmap(forward, in_axes=(0, None))(nets, x), expected, rtol=1e-4, atol=1e-4)
 
 
 def reference_depths(pop, p):
@@ -345,7 +357,7 @@ def reference_depths(pop, p):
 
 
 def test_device_steps_follow_the_deepest_network_not_the_capacity():
-    """Scan steps = depth levels of nodes that feed other nodes (the outputs then take one final step)."""
+    """Level steps in use = depth levels of nodes that feed other nodes (the outputs take one final step)."""
     rng = np.random.default_rng(9)
     pop = random_population(rng, 6, 2, 1, True, 64, 256, 10)
     nets = compile_networks(pop)
@@ -359,19 +371,8 @@ def test_device_steps_follow_the_deepest_network_not_the_capacity():
         feeders = {s for sources in incoming.values() for s in sources if depths[s] > 0}
         deepest_feeder = max([deepest_feeder] + [depths[s] for s in feeders])
     assert deepest >= 6 and deepest_feeder >= 5
-    assert nets.levels == bucket(deepest_feeder - 1) < 64
-    assert nets.packed.levels.z_row.shape[1] == nets.levels  # scan steps
-
-
-def test_bucket_and_list_size_round_up_to_few_values():
-    values = [bucket(n) for n in range(300)]
-    assert values[0] == 0 and values == sorted(values) and len(set(values)) == 11
-    assert all(n <= b < 2 * n for n, b in enumerate(values) if n)
-    sizes = [list_size(n, 150) for n in range(2000)]
-    assert sizes == sorted(sizes) and all(s >= max(n, 256) for n, s in enumerate(sizes))
-    assert sorted(set(sizes)) == [300, 600, 900, 1200, 1800, 2400]
-    large = sorted(set(list_size(n, 4000) for n in range(1, 20000)))
-    assert large == [500, 1000, 2000, 4000, 8000, 16000, 24000]
+    assert int(np.max(nets.levels)) == deepest_feeder - 1  # level steps in use, traced
+    assert np.array_equal(np.asarray(nets.depth), host_depths.max(axis=1))
 
 
 def test_cycle_is_reported_with_the_genome_index():

@@ -65,11 +65,11 @@ def jaxneat_generations(task, pop_size, warmup, generations, seed=0):
             return 1.0 / (1.0 + scale * population_loss(nets, x, y, squared_error, chunk_size=2048))
 
     neat = NEAT(config)
-    state, nets = neat.init(seed), None
+    state = neat.init(seed)
     eval_s, repro_s = [], []
     for generation in range(warmup + generations):
         start = time.perf_counter()
-        nets = neat.networks(state, grow_from=nets)
+        nets = neat.networks(state)
         fitness = np.asarray(evaluate(nets))
         evaluated = time.perf_counter()
         state, info = neat.tell(state, fitness)

@@ -5,7 +5,7 @@ on the same machine, printed as a ratio.
 Both sides evolve the same (size, seed) runs on the Position-Activation set with the table1 settings
 (`experiments.sweep`) and end in the same states. Every measurement runs in a fresh Python process, so each
 side pays its own XLA compilations as a user would (the sequential side compiles per population size and
-shape bucket, the batched one per bucket of the combined population); the sides alternate, and the table
+capacity, the batched one per capacity of the combined population); the sides alternate, and the table
 gives the median over the repeats of the wall time of the evolution (dataset building excluded) and its
 split into host compile, evaluation (device call and scoring, with the XLA compilations) and reproduction.
 
@@ -42,9 +42,9 @@ def measure(mode: str, dataset_path: str, sizes, seeds: int, generations: int) -
     start = time.perf_counter()
     if mode == "batched":
         batch = NEATBatch([neats[size] for size, _ in plan])
-        states, nets = batch.init([seed for _, seed in plan]), None
+        states = batch.init([seed for _, seed in plan])
         for _ in range(generations):
-            states, _, nets, timing = batch.step(states, task.outputs, task.score, grow_from=nets)
+            states, _, _, timing = batch.step(states, task.outputs, task.score)
             for key in totals:
                 totals[key] += timing[key]
     else:
@@ -52,10 +52,10 @@ def measure(mode: str, dataset_path: str, sizes, seeds: int, generations: int) -
         states = []
         for size, seed in plan:
             neat = neats[size]
-            state, nets = neat.init(seed), None
+            state = neat.init(seed)
             for _ in range(generations):
                 begin = time.perf_counter()
-                nets = neat.networks(state, grow_from=nets)
+                nets = neat.networks(state)
                 compiled = time.perf_counter()
                 fitness = task.score(np.asarray(outputs(nets)))
                 evaluated = time.perf_counter()

@@ -64,9 +64,9 @@ def _xor_outputs(nets):
 def run_jaxneat(config: NEATConfig, seed: int, criterion: str, max_generations: int) -> Outcome:
     start = time.perf_counter()
     neat = NEAT(config)
-    state, nets = neat.init(seed), None
+    state = neat.init(seed)
     for generation in range(1, max_generations + 1):
-        nets = neat.networks(state, grow_from=nets)
+        nets = neat.networks(state)
         fitness, solved = fitness_and_solved(np.asarray(_xor_outputs(nets)), criterion)
         if solved.any():
             winner = int(np.argmax(np.where(solved, fitness, -np.inf)))

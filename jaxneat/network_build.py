@@ -1,0 +1,411 @@
+"""Host side of network evaluation: :func:`compile_networks` turns a ``Population`` into ``Networks``.
+
+Node semantics follow neat-python's feed-forward network (Stanley & Miikkulainen 2002 for NEAT itself):
+an input node takes its value from ``x``, the bias node (if the genome layout has one) is 1, and every hidden
+or output node is ``activation(bias + response * sum(weight * value_in))`` over its enabled, valid incoming
+connections; a node with no such connection gives ``activation(bias)``.
+
+Once per generation the host reads every genome's topology (NumPy, whole population at once) and computes
+each node's depth (longest path from the inputs; 1 for a node fed only by inputs or by nothing). Nodes that
+feed another node get a row in the device's value pool: the depth-1 ones ("sources") first, then the deeper
+ones ("level nodes") level by level, each level a block of ``level_width`` rows; a level node may sit
+anywhere between its depth and the latest level its consumers allow, and the host spreads them so that the
+levels are about equally full. Every connection from a non-input node gets an entry in its target level's
+list of ``level_conn_width`` entries or in the list of connections into outputs. ``Networks`` stores all of
+this as per-genome (P, ...) index arrays; the device (``jaxneat.network``) scatters them into the
+population-wide lists inside the traced function.
+
+Shapes are fixed for a run: every array shape and static field depends only on the population size P, the
+capacities N and C, the depth capacity and the activation set, never on the topology. The list sizes are
+reserved from the capacities (:func:`list_capacities`); the number of levels in use is a traced value. A
+population that needs more (a list fuller than its reserve, or a genome deeper than the depth capacity) gets
+the reserve doubled until it fits; that changes the shapes (one more compile), is logged on the
+``jaxneat`` logger and shows as ``Networks.grown``.
+
+``Networks`` keeps the trainable parameters in the genome's own slot order (``conn_weight (P, C)``,
+``node_bias (P, N)``, ``node_response (P, N)``); everything the device builds from them (weight matrices,
+packed weights) is built inside the traced function, so gradients with respect to those fields map one to
+one onto genome slots, and disabled or empty slots get zero gradient. Swap parameters with
+:func:`with_parameters`; to write them back, put ``np.asarray(nets.conn_weight)`` (and ``node_bias``,
+``node_response``) into the population's arrays of the same name (``jaxneat.neat.replace_parameters`` does so
+for chosen genomes of a run): slots without effect are never changed by a gradient step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxneat.activations import ACTIVATION_FUNCTIONS, ACTIVATION_NAMES, activation_index
+from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
+from jaxneat.graph import longest_paths
+
+__all__ = ["ListSizes", "Networks", "compile_networks", "default_depth_capacity",
+           "list_capacities", "node_depths", "reserved_sizes", "with_parameters"]
+
+LOG = logging.getLogger("jaxneat")
+# Smallest list: small populations (e.g. the shards of a few genomes) get lists of one size, so XLA's CPU
+# kernels, which depend on the operand sizes, and with them the outputs' last bits, are the same.
+MIN_LIST = 256
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=[],
+                   meta_fields=["sources", "level_width", "level_conn_width", "final", "depth_capacity"])
+@dataclasses.dataclass(frozen=True)
+class ListSizes:
+    """Static sizes of the device's population-wide lists (from the capacities, see ``list_capacities``)."""
+
+    sources: int  # depth-1 nodes that feed another node
+    level_width: int  # level nodes per level
+    level_conn_width: int  # connections from non-input nodes into one level's nodes
+    final: int  # connections from non-input nodes into outputs
+    depth_capacity: int  # deepest network: depth_capacity - 1 levels below the sources and outputs
+
+    def doubled_until(self, needed: "ListSizes") -> "ListSizes":
+        """Each size doubled until it holds ``needed``'s."""
+        grow = lambda size, need: size if need <= size else size << max(0, (-(-need // size) - 1).bit_length())
+        return ListSizes(*(grow(a, b) for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(needed))))
+
+
+def default_depth_capacity(node_capacity: int, num_fixed_nodes: int) -> int:
+    """The deepest network the node capacity allows (every hidden node on one path, then an output), so the
+    depth never outgrows it. ``forward`` runs this many sweeps minus one; ``forward_population`` skips the
+    levels a population does not use, so there a large depth capacity costs only memory."""
+    return max(1, node_capacity - num_fixed_nodes + 1)
+
+
+def list_capacities(size: int, node_capacity: int, conn_capacity: int, num_fixed_nodes: int, num_outputs: int,
+                    depth_capacity: int) -> ListSizes:
+    """The reserved list sizes of a population of ``size`` genomes: per genome, a quarter of its hidden-node
+    capacity H as sources, an eighth as level nodes per level, a half as connections per level (each at
+    least 1), and H / 2 connections into each output (at least 2); every list at least ``MIN_LIST``. Far above what NEAT runs grow to in a few
+    hundred generations; a population that needs more doubles them (module docstring)."""
+    hidden = max(1, node_capacity - num_fixed_nodes)
+    del conn_capacity  # the lists follow the nodes; a genome's connections are bounded by its nodes' pairs
+    at_least = lambda n: max(n, MIN_LIST)
+    return ListSizes(at_least(size * max(1, hidden // 4)), at_least(size * max(1, hidden // 8)),
+                     at_least(size * max(1, hidden // 2)), at_least(size * num_outputs * max(2, hidden // 2)),
+                     depth_capacity)
+
+
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["conn_weight", "node_bias", "node_response", "conn_row", "conn_col", "conn_in_gemm",
+                 "conn_src", "conn_inner", "node_mask", "node_act", "depth", "levels", "node_pool",
+                 "conn_level_entry", "conn_final_entry"],
+    meta_fields=["num_inputs", "num_fixed_inputs", "num_outputs", "sizes", "activations"],
+)
+@dataclasses.dataclass(frozen=True)
+class Networks:
+    """Compiled networks of P genomes (every array has the leading genome axis P).
+
+    Compiled position ``k`` (0 .. K-1, K = N - num_fixed_inputs) is genome node slot
+    ``num_fixed_inputs + k``; outputs are the first ``num_outputs`` positions. The last five fields place
+    nodes and connections in the population-wide lists of ``forward_population`` (population positions:
+    slicing ``Networks`` along the genome axis keeps them valid for ``forward`` only).
+    """
+
+    # Parameters, in the genome's slot order.
+    conn_weight: jax.Array  # (P, C) float32
+    node_bias: jax.Array  # (P, N) float32
+    node_response: jax.Array  # (P, N) float32
+    # Every connection slot: input-GEMM row and target position; or source and target positions.
+    conn_row: jax.Array  # (P, C) int32, input index (the bias node: num_inputs)
+    conn_col: jax.Array  # (P, C) int32, compiled position of the target
+    conn_in_gemm: jax.Array  # (P, C) bool, enabled, valid and fed by an input or the bias node
+    conn_src: jax.Array  # (P, C) int32, compiled position of a non-input source
+    conn_inner: jax.Array  # (P, C) bool, enabled, valid and fed by a non-input node
+    node_mask: jax.Array  # (P, K) bool, position holds a valid hidden or output node
+    node_act: jax.Array  # (P, K) int32, activation index
+    depth: jax.Array  # (P,) int32, the genome's depth (nodes on its longest path; 1 without hidden nodes)
+    levels: jax.Array  # (P,) int32, levels its level nodes occupy (1 + the last one's level; 0 if none)
+    node_pool: jax.Array  # (P, K) int32, value-pool row of a node that feeds another node, else -1
+    conn_level_entry: jax.Array  # (P, C) int32, level * level_conn_width + entry in that level's list, or -1
+    conn_final_entry: jax.Array  # (P, C) int32, entry in the list of connections into outputs, or -1
+    num_inputs: int  # I, the length of x
+    num_fixed_inputs: int  # I, plus 1 if the layout has a bias node
+    num_outputs: int  # O
+    sizes: ListSizes  # static list sizes and depth capacity
+    activations: tuple[int, ...]  # activation indices the compiled code handles
+
+    @property
+    def size(self) -> int:
+        return self.conn_weight.shape[0]
+
+
+# --------------------------------------------------------------------------------------------------------
+# Topology analysis
+# --------------------------------------------------------------------------------------------------------
+
+
+def _fixed_layout(population: Population) -> tuple[int, int, int]:
+    """(num_inputs, num_bias, num_outputs) from the fixed node slots; checks every genome agrees."""
+    kinds = population.node_kind[0]
+    valid = population.node_valid[0]
+    n_in = 0
+    while n_in < len(kinds) and valid[n_in] and kinds[n_in] == NODE_INPUT:
+        n_in += 1
+    n_bias = int(n_in < len(kinds) and valid[n_in] and kinds[n_in] == NODE_BIAS)
+    n_out = 0
+    while (n_in + n_bias + n_out < len(kinds) and valid[n_in + n_bias + n_out]
+           and kinds[n_in + n_bias + n_out] == NODE_OUTPUT):
+        n_out += 1
+    if n_in == 0 or n_out == 0:
+        raise ValueError(
+            "genome 0: the first node slots must hold the inputs, the optional bias node and the outputs; "
+            f"found {n_in} input and {n_out} output nodes"
+        )
+    n_fixed = n_in + n_bias + n_out
+    for name in ("node_kind", "node_id"):
+        fixed = getattr(population, name)[:, :n_fixed]
+        bad = np.flatnonzero(np.any(fixed != fixed[0], axis=1) | ~population.node_valid[:, :n_fixed].all(1))
+        if bad.size:
+            raise ValueError(f"genome {bad[0]}: fixed node slots 0..{n_fixed - 1} ({name}) differ from "
+                             "genome 0")
+    rest_kind = population.node_kind[:, n_fixed:]
+    bad = np.argwhere(population.node_valid[:, n_fixed:] & (rest_kind != NODE_HIDDEN))
+    if bad.size:
+        p, slot = bad[0]
+        raise ValueError(f"genome {p}: node slot {slot + n_fixed} after the fixed nodes has kind "
+                         f"{rest_kind[p, slot]}, expected NODE_HIDDEN ({NODE_HIDDEN})")
+    return n_in, n_bias, n_out
+
+
+def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Node slots (P, C) of the in and out node of every active connection (0 elsewhere)."""
+    P, N = population.node_id.shape
+    ids = population.node_id.astype(np.int64)
+    valid = population.node_valid
+    if np.any(valid & (ids < 0)):
+        p = np.argwhere(valid & (ids < 0))[0, 0]
+        raise ValueError(f"genome {p}: negative node id")
+    span = int(max(ids[valid].max(initial=0), population.conn_in.max(initial=0),
+                   population.conn_out.max(initial=0))) + 2
+    genome = np.arange(P, dtype=np.int64)[:, None]
+    keys = np.where(valid, genome * span + ids, P * span).ravel()
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    dup = np.flatnonzero((sorted_keys[1:] == sorted_keys[:-1]) & (sorted_keys[1:] < P * span))
+    if dup.size:
+        key = sorted_keys[dup[0]]
+        raise ValueError(f"genome {key // span}: node id {key % span} appears in two valid node slots")
+    slots = []
+    for name in ("conn_in", "conn_out"):
+        node = getattr(population, name).astype(np.int64)
+        query = np.where(active, genome * span + np.clip(node, 0, span - 1), 0)
+        pos = np.minimum(np.searchsorted(sorted_keys, query), len(sorted_keys) - 1)
+        missing = active & ((sorted_keys[pos] != query) | (node < 0))
+        if missing.any():
+            p, c = np.argwhere(missing)[0]
+            raise ValueError(f"genome {p}: connection slot {c} ({name}) refers to node id {node[p, c]}, "
+                             "which is not a valid node of that genome")
+        slots.append(np.where(active, order[pos] % N, 0))
+    return slots[0], slots[1]
+
+
+def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src: np.ndarray,
+                   dst: np.ndarray, levels: int) -> np.ndarray:
+    """Level (0 .. levels-1) of every level node (P, N), between its earliest (depth - 2) and its latest
+    (``levels`` - 1 - the longest path to a node feeding no level node), so that the population's level
+    lists, which all get the size of the largest, are about equally long.
+
+    Genome p takes the fraction f_p (spread over [0, 1) by the golden ratio) of the way from earliest to
+    latest + 1, rounded down: along a connection u -> v both bounds grow by at least one, so the level
+    does too.
+    """
+    genome = np.arange(P)[:, None]
+    height = longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N)
+    earliest, latest = depth - 2, levels - 1 - height
+    scale = 64
+    f = (genome * 40503 % 65536) * scale // 65536  # golden-ratio fractions of the scale, exact integers
+    return np.where(is_level, earliest + (latest + 1 - earliest) * f // scale, 0)
+
+
+def _rank_in_groups(group: np.ndarray, key: np.ndarray | None = None) -> np.ndarray:
+    """0-based rank of each element among the elements of its group, ordered by ``key`` (default: position)."""
+    order = np.lexsort((np.arange(len(group)) if key is None else key, group))
+    sorted_group = group[order]
+    starts = np.flatnonzero(np.r_[True, sorted_group[1:] != sorted_group[:-1]])
+    counts = np.diff(np.r_[starts, len(group)])
+    rank_sorted = np.arange(len(group)) - np.repeat(starts, counts)
+    rank = np.empty_like(rank_sorted)
+    rank[order] = rank_sorted
+    return rank
+
+
+def _resolve_activations(population: Population, fed: np.ndarray,
+                         activations: Sequence[int | str] | None) -> tuple[int, ...]:
+    used = np.unique(population.node_activation[fed]).astype(int)
+    bad = used[(used < 0) | (used >= len(ACTIVATION_FUNCTIONS))]
+    if bad.size:
+        p, n = np.argwhere(fed & (population.node_activation == bad[0]))[0]
+        raise ValueError(f"genome {p}: node slot {n} has activation index {bad[0]}, outside the table "
+                         f"(0..{len(ACTIVATION_FUNCTIONS) - 1})")
+    if activations is None:
+        return tuple(range(len(ACTIVATION_FUNCTIONS)))
+    chosen = tuple(sorted({activation_index(a) if isinstance(a, str) else int(a) for a in activations}))
+    missing = sorted(set(used.tolist()) - set(chosen))
+    if missing:
+        p, n = np.argwhere(fed & np.isin(population.node_activation, missing))[0]
+        raise ValueError(f"genome {p}: node slot {n} uses activation {ACTIVATION_NAMES[missing[0]]!r}, "
+                         f"which is not in activations={[ACTIVATION_NAMES[a] for a in chosen]}")
+    return chosen
+
+
+def _fed(population: Population) -> np.ndarray:
+    """(P, N) valid hidden and output nodes: the nodes with a computed value."""
+    kind = population.node_kind
+    return population.node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
+
+
+def _topology(population: Population, fed: np.ndarray, n_src: int):
+    """Enabled valid connections (P, C), their in/out node slots, and every node's depth (P, N)."""
+    P, N = population.node_id.shape
+    active = population.conn_valid & population.conn_enabled
+    in_slot, out_slot = _connection_slots(population, active)
+    into_source = active & (out_slot < n_src)
+    if into_source.any():
+        p, c = np.argwhere(into_source)[0]
+        raise ValueError(f"genome {p}: enabled connection slot {c} ends in an input or bias node")
+    a_p, a_c = np.nonzero(active)
+    depth = longest_paths(fed, a_p * N + in_slot[a_p, a_c], a_p * N + out_slot[a_p, a_c], a_p)
+    return active, in_slot, out_slot, depth
+
+
+def node_depths(population: Population) -> np.ndarray:
+    """(P, N) depth of every node: 0 for inputs, the bias node and empty slots; for the others 1 + the
+    deepest node feeding them through an enabled connection (1 if none does). The deepest genome has
+    ``node_depths(population).max()`` layers; ``ValueError`` for a cycle, as ``compile_networks``."""
+    n_in, n_bias, _ = _fixed_layout(population)
+    return _topology(population, _fed(population), n_in + n_bias)[3]
+
+
+def reserved_sizes(population: Population, depth_capacity: int | None = None) -> ListSizes:
+    """The list sizes reserved for ``population`` (``list_capacities`` of its size and capacities) with
+    ``depth_capacity`` (default: ``default_depth_capacity``)."""
+    n_in, n_bias, n_out = _fixed_layout(population)
+    n_fixed = n_in + n_bias + n_out
+    N = population.node_capacity
+    depth_capacity = default_depth_capacity(N, n_fixed) if depth_capacity is None else int(depth_capacity)
+    if depth_capacity < 1:
+        raise ValueError(f"depth_capacity must be >= 1, got {depth_capacity}")
+    return list_capacities(population.size, N, population.conn_capacity, n_fixed, n_out, depth_capacity)
+
+
+def compile_networks(population: Population, activations: Sequence[int | str] | None = None,
+                     depth_capacity: int | None = None, min_sizes: ListSizes | None = None) -> Networks:
+    """Compile every genome of ``population`` for the device (NumPy topology analysis, then transfer).
+
+    ``activations``: the activation functions (indices or names) the compiled code must handle. The default,
+    the whole table, is always correct and never changes between generations, but evaluates every function
+    for every node; pass the run's fixed set of activation options (e.g. the config's) for speed. It is part
+    of the compiled code's identity, so keep it the same across generations. A node using an activation
+    outside the set is an error.
+
+    ``depth_capacity``: the deepest network the compiled code handles without growing (default
+    ``default_depth_capacity``). Shapes depend only on P, N, C, the depth capacity and ``activations``,
+    unless the population outgrows a reserve (module docstring; ``sizes`` then differ from
+    ``reserved_sizes``, and a warning is logged). ``min_sizes``: sizes to use at least (``NEATBatch`` gives
+    its shards one shape with it).
+
+    Raises ``ValueError`` naming the genome for a malformed layout, a connection to a missing node or into an
+    input, or a cycle among the enabled connections.
+    """
+    P, N = population.node_id.shape
+    C = population.conn_in.shape[1]
+    n_in, n_bias, n_out = _fixed_layout(population)
+    n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
+    K = N - n_src
+    reserve = reserved_sizes(population, depth_capacity)
+    fed = _fed(population)
+    activations_used = _resolve_activations(population, fed, activations)
+
+    active, in_slot, out_slot, depth = _topology(population, fed, n_src)
+
+    # Connections from non-input nodes; their sources are the nodes whose values the device keeps.
+    inner = active & (in_slot >= n_src)
+    e_p, e_c = np.nonzero(inner)
+    e_src, e_dst = in_slot[e_p, e_c], out_slot[e_p, e_c]
+    feeds = np.zeros((P, N), bool)
+    feeds[e_p, e_src] = True
+    s_p, s_slot = np.nonzero(feeds & (depth == 1))
+    is_level = feeds & (depth >= 2)
+    l_p, l_slot = np.nonzero(is_level)
+    into_level = is_level[e_p, e_dst]
+    into_output = e_dst < n_src + n_out  # also outputs that are level nodes: they get both
+    v_p, v_c, v_src, v_dst = e_p[into_level], e_c[into_level], e_src[into_level], e_dst[into_level]
+    f_p, f_c = e_p[into_output], e_c[into_output]
+
+    levels = int(depth[l_p, l_slot].max(initial=1)) - 1
+    level = _spread_levels(P, N, depth, is_level, v_p * N + v_src, v_p * N + v_dst, levels)
+    l_level, v_level = level[l_p, l_slot], level[v_p, v_dst]
+    per_level = lambda lv: int(np.bincount(lv, minlength=1).max(initial=0))
+    needed = ListSizes(len(s_p), per_level(l_level), per_level(v_level), len(f_p), int(depth.max(initial=1)))
+    sizes = reserve.doubled_until(needed)
+    if sizes != reserve:
+        LOG.warning("compile_networks: the population needs %s, more than the reserved %s: lists grown to %s "
+                    "(the evaluation compiles for the new shapes)", needed, reserve, sizes)
+    if min_sizes is not None:
+        sizes = ListSizes(*map(max, dataclasses.astuple(sizes), dataclasses.astuple(min_sizes)))
+
+    # Value-pool rows of the sources and level nodes; entries of the connections in their lists.
+    W, V = sizes.level_width, sizes.level_conn_width
+    l_entry = _rank_in_groups(l_level, key=l_p * N + l_slot)
+    node_pool = np.full((P, N), -1, np.int64)
+    node_pool[s_p, s_slot] = np.arange(len(s_p))  # np.nonzero is genome-major already
+    node_pool[l_p, l_slot] = sizes.sources + l_level * W + l_entry
+    conn_level_entry = np.full((P, C), -1, np.int64)
+    conn_level_entry[v_p, v_c] = v_level * V + _rank_in_groups(v_level, key=node_pool[v_p, v_dst])
+    conn_final_entry = np.full((P, C), -1, np.int64)
+    conn_final_entry[f_p, f_c] = _rank_in_groups(np.zeros_like(f_p), key=f_p * N + out_slot[f_p, f_c])
+    genome_levels = np.zeros(P, np.int64)
+    np.maximum.at(genome_levels, l_p, l_level + 1)
+
+    position = lambda slot: slot - n_src
+    conn_in_gemm = active & (in_slot < n_src)
+    arrays = dict(
+        conn_weight=population.conn_weight.astype(np.float32),
+        node_bias=population.node_bias.astype(np.float32),
+        node_response=population.node_response.astype(np.float32),
+        conn_row=np.where(conn_in_gemm, in_slot, 0),
+        conn_col=np.where(active, position(out_slot), 0),
+        conn_in_gemm=conn_in_gemm,
+        conn_src=np.where(inner, position(in_slot), 0),
+        conn_inner=inner,
+        node_mask=fed[:, n_src:],
+        node_act=population.node_activation[:, n_src:],
+        depth=depth.max(axis=1, initial=1),
+        levels=genome_levels,
+        node_pool=node_pool[:, n_src:],
+        conn_level_entry=conn_level_entry,
+        conn_final_entry=conn_final_entry,
+    )
+    as_device = lambda a: np.ascontiguousarray(a, np.int32 if a.dtype.kind in "iu" else a.dtype)
+    return Networks(
+        **jax.device_put(jax.tree.map(as_device, arrays)),
+        num_inputs=n_in,
+        num_fixed_inputs=n_src,
+        num_outputs=n_out,
+        sizes=sizes,
+        activations=activations_used,
+    )
+
+
+def with_parameters(nets: Networks, conn_weight=None, node_bias=None, node_response=None) -> Networks:
+    """``nets`` with new parameters, each in the genome's slot order: (P, C), (P, N), (P, N); None keeps."""
+    new = {}
+    for name, value in (("conn_weight", conn_weight), ("node_bias", node_bias),
+                        ("node_response", node_response)):
+        if value is None:
+            continue
+        value = jnp.asarray(value)
+        if value.shape != getattr(nets, name).shape:
+            raise ValueError(f"{name} has shape {value.shape}, expected {getattr(nets, name).shape}")
+        new[name] = value
+    return dataclasses.replace(nets, **new)
