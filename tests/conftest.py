@@ -1,17 +1,23 @@
 """Fixtures shared by the float64 arm tests (a module opts in with
-``pytestmark = pytest.mark.usefixtures("float64_enabled")``), and the versions line every test run ends with."""
+``pytestmark = pytest.mark.usefixtures("float64_enabled")``), and the versions line every test run ends with.
+The command line's persistent compilation cache is off for the tests (also in their subprocesses), so they
+never write to the user's cache directory."""
 
-import platform
+import os
 
-import jax
-import jaxlib
-import matplotlib
-import numpy as np
-import optax
-import jax.numpy as jnp
-import pytest
+os.environ["JAXNEAT_ARM_COMPILE_CACHE"] = "0"
 
-import jaxarm as ja
+import platform  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import jaxlib  # noqa: E402
+import matplotlib  # noqa: E402
+import numpy as np  # noqa: E402
+import optax  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxarm as ja  # noqa: E402
 
 
 @pytest.fixture(scope="module")

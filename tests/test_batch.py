@@ -1,5 +1,6 @@
 """Batched independent NEAT runs (jaxneat.batch): a batched run equals the same runs alone, the evaluator
-compiles only for new shapes, the sharded call over 4 (host) devices matches one device within float32 rounding, bad input errors."""
+compiles once for a sweep, the sharded call over 4 (host) devices matches one device within float32
+rounding, bad input errors."""
 
 import json
 import os
@@ -70,31 +71,27 @@ def test_a_batched_sweep_equals_its_runs_alone():
     assert not np.array_equal(together[0].population.conn_weight, together[1].population.conn_weight)
 
 
-def test_the_evaluator_compiles_only_for_new_shapes():
+def test_the_evaluator_compiles_once_for_every_run_and_generation():
     traces = []
-    listener = lambda name, *args, **kwargs: traces.append(name) if name.endswith("jaxpr_trace_duration") else None
-    device_fn = lambda nets: jnp.sum(forward_population(nets, X), axis=(1, 2))  # its own, never compiled before
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        n = neat(24)
-        batch = NEATBatch([n, n, n])
-        seen, compiling = set(), 0
-        for seeds in ([0, 1, 2], [3, 4, 5]):
-            states, nets = batch.init(seeds), None
-            for _ in range(8):
-                nets = batch.networks(states, grow_from=nets)
-                leaves, tree = jax.tree_util.tree_flatten(nets.nets)
-                signature = (tree, tuple((leaf.shape, leaf.dtype) for leaf in leaves))
-                before = len(traces)
-                fitness = batch.evaluate(device_fn, nets)
-                traced = len(traces) > before
-                assert traced == (signature not in seen)
-                compiling += traced
-                seen.add(signature)
-                states, _ = batch.tell(states, [f - f.min() for f in fitness])
-        assert compiling == len(seen) < 8  # 16 generations of 3 runs, a handful of shape buckets
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+
+    def device_fn(nets):  # its own, never compiled before
+        traces.append(1)
+        return jnp.sum(forward_population(nets, X), axis=(1, 2))
+
+    n = neat(24)
+    batch = NEATBatch([n, n, n])
+    compiles, grown = [], 0
+    for seeds in ([0, 1, 2], [3, 4, 5]):
+        before = len(traces)
+        states = batch.init(seeds)
+        for _ in range(8):
+            nets = batch.networks(states)
+            fitness = batch.evaluate(device_fn, nets)
+            states, infos = batch.tell(states, [f - f.min() for f in fitness])
+            grown += sum(info["grown_nodes"] + info["grown_conns"] for info in infos)
+        compiles.append(len(traces) - before)
+    assert sum(s.population.hidden_count().sum() for s in states) > 0
+    assert compiles[0] <= 1 + grown and compiles[0] <= 2 and compiles[1] == 0
 
 
 SHARDED = textwrap.dedent("""
