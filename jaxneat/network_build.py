@@ -187,25 +187,28 @@ def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.nd
         raise ValueError(f"genome {p}: negative node id")
     span = int(max(ids[valid].max(initial=0), population.conn_in.max(initial=0),
                    population.conn_out.max(initial=0))) + 2
-    genome = np.arange(P, dtype=np.int64)[:, None]
-    keys = np.where(valid, genome * span + ids, P * span).ravel()
+    v_p, v_n = np.nonzero(valid)  # only valid nodes and active connections are looked up
+    keys = v_p * span + ids[v_p, v_n]
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
-    dup = np.flatnonzero((sorted_keys[1:] == sorted_keys[:-1]) & (sorted_keys[1:] < P * span))
+    dup = np.flatnonzero(sorted_keys[1:] == sorted_keys[:-1])
     if dup.size:
         key = sorted_keys[dup[0]]
         raise ValueError(f"genome {key // span}: node id {key % span} appears in two valid node slots")
+    a_p, a_c = np.nonzero(active)
     slots = []
     for name in ("conn_in", "conn_out"):
-        node = getattr(population, name).astype(np.int64)
-        query = np.where(active, genome * span + np.clip(node, 0, span - 1), 0)
-        pos = np.minimum(np.searchsorted(sorted_keys, query), len(sorted_keys) - 1)
-        missing = active & ((sorted_keys[pos] != query) | (node < 0))
+        node = getattr(population, name)[a_p, a_c].astype(np.int64)
+        query = a_p * span + np.clip(node, 0, span - 1)
+        pos = np.minimum(np.searchsorted(sorted_keys, query), max(len(sorted_keys) - 1, 0))
+        missing = (sorted_keys[pos] != query) | (node < 0) if len(sorted_keys) else np.ones(len(query), bool)
         if missing.any():
-            p, c = np.argwhere(missing)[0]
-            raise ValueError(f"genome {p}: connection slot {c} ({name}) refers to node id {node[p, c]}, "
+            i = np.flatnonzero(missing)[0]
+            raise ValueError(f"genome {a_p[i]}: connection slot {a_c[i]} ({name}) refers to node id {node[i]}, "
                              "which is not a valid node of that genome")
-        slots.append(np.where(active, order[pos] % N, 0))
+        slot = np.zeros((P, population.conn_capacity), np.int64)
+        slot[a_p, a_c] = v_n[order[pos]]
+        slots.append(slot)
     return slots[0], slots[1]
 
 
