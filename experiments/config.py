@@ -514,9 +514,18 @@ class _Controller:
             raise ConfigError(f"{_join(path, 'stages')}: needs at least one stage")
         for i, stage in enumerate(self.stages):
             self.check_stage(f"{_join(path, 'stages')}.{i}", stage)
+            if self.recurrent and stage.fitness != "closed_loop":
+                raise ConfigError(f"{_join(path, 'stages')}.{i}.fitness: a recurrent network (recurrent = true) "
+                                  f"trains on closed-loop reaches only (its memory needs time steps), got "
+                                  f"{stage.fitness!r}")
 
     def neat_config(self, path):
-        return neat_config(self.neat, self.features.num_inputs, self.num_outputs, _join(path, "neat"))
+        where = _join(path, "neat")
+        if "feed_forward" in self.neat:
+            raise ConfigError(f"{where}.feed_forward: set by the Angle-Activation controllers' recurrent option, "
+                              "not in the neat table")
+        return neat_config({**self.neat, "feed_forward": not self.recurrent}, self.features.num_inputs,
+                           self.num_outputs, where)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -531,6 +540,7 @@ class PositionAngleControllerConfig(_Controller):
                                              "the training schedule")
 
     num_outputs = 3
+    recurrent = False  # feed-forward only: it trains on its dataset
 
     @staticmethod
     def check_stage(where, stage):
@@ -548,6 +558,9 @@ class AngleActivationControllerConfig(_Controller):
                         "position_angle)")
     stages: tuple[StageConfig, ...] = option([StageConfig("closed_loop", 40, position_angle="dls")],
                                              "the training schedule")
+    recurrent: bool = option(False, "a recurrent network with memory (NEAT feed_forward = false: cycles and "
+                             "self-loops; its node values carry over from one control step to the next, zero at "
+                             "the start of every reach); closed-loop stages only")
 
     num_outputs = 9
 

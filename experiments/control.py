@@ -15,6 +15,10 @@ A policy is a `Policy`: a pure function `apply(config, params, obs, *args)` plus
 gains). Any of these plug in: the damped least-squares map and the classical PD + static-optimisation stage
 (`experiments.reference`), NEAT networks (`network_policy` below, through `jaxneat.network.forward` and the
 scaling of `experiments.features`), or any user function (an optax-trained MLP: `Policy(apply, None, weights)`).
+A stateful policy (`Policy.memory` set, e.g. a recurrent NEAT network through `jaxneat.recurrent`) also
+carries a memory through the control steps of a reach, in the loop's `lax.scan`: zero at the start of every
+reach, one update per control step; a stateless one carries an empty memory (None), so its loop is the same
+program as without memories.
 
 `run_reaches` runs n targets at once (vmap over targets, one `lax.scan` over steps, one compilation per
 shape and policy structure); `run_reaches_population` also maps over a population of policy parameters
@@ -35,6 +39,7 @@ import jax.numpy as jnp
 import jaxarm
 from experiments.features import AngleActivationFeatures, PositionAngleFeatures
 from jaxneat.network import forward
+from jaxneat.recurrent import RecurrentNetworks, recurrent_step_one
 
 DEFAULT_EPSILON_M = 0.002  # MSAP stop radius (the issue's default): no rotation is commanded inside it
 DEFAULT_STEPS = 60  # control steps of a reach (3 s at 50 ms)
@@ -71,7 +76,7 @@ def observe(p, state: jaxarm.ArmState, target, previous_excitation=None) -> Obse
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=["params"],
-                   meta_fields=["apply", "config", "population_axes"])
+                   meta_fields=["apply", "config", "population_axes", "memory"])
 @dataclasses.dataclass(frozen=True)
 class Policy:
     """A controller stage: `apply(config, params, obs, *args)`.
@@ -84,15 +89,32 @@ class Policy:
     `run_reaches_population` the leaves selected by `population_axes` (a `jax.vmap` in_axes prefix of
     `params`: 0 = all leaves, (0, None) = the first element only, e.g. network weights but not the arm)
     carry a leading population axis.
+
+    `memory`: None for a stateless stage. For a stateful one, a module-level function
+    `memory(config, params) -> initial memory` (a pytree of arrays, for one member of a population), and then
+    `apply(config, params, memory, obs, *args) -> (memory, output)`.
     """
 
     apply: Callable
     config: Any
     params: Any
     population_axes: Any = 0
+    memory: Callable | None = None
 
     def __call__(self, obs: Observation, *args):
+        if self.memory is not None:
+            raise TypeError("a stateful policy (memory set) is stepped with step(memory, obs, ...), not called")
         return self.apply(self.config, self.params, obs, *args)
+
+    def initial_memory(self):
+        """The memory at the start of a reach: None (empty) for a stateless policy."""
+        return None if self.memory is None else self.memory(self.config, self.params)
+
+    def step(self, memory, obs: Observation, *args):
+        """(memory, output) of one control step; a stateless policy passes its memory (None) through."""
+        if self.memory is None:
+            return memory, self.apply(self.config, self.params, obs, *args)
+        return self.apply(self.config, self.params, memory, obs, *args)
 
 
 class Trajectory(NamedTuple):
@@ -121,20 +143,23 @@ def _reach(p, position_angle, angle_activation, start, target, steps, epsilon_m)
     """One reach; fields (steps, ...)."""
 
     def control(carry, _):
-        state, previous = carry
+        state, previous, pa_memory, aa_memory = carry
         obs = observe(p, state, target, previous)
         distance = jnp.linalg.norm(obs.target_rel)
         commanded = distance >= epsilon_m
-        dtheta = jnp.where(commanded, position_angle(obs), 0.0)
-        excitation = jnp.clip(angle_activation(obs, dtheta), 0.0, 1.0)
+        pa_memory, rotation = position_angle.step(pa_memory, obs)
+        dtheta = jnp.where(commanded, rotation, 0.0)
+        aa_memory, excitation = angle_activation.step(aa_memory, obs, dtheta)
+        excitation = jnp.clip(excitation, 0.0, 1.0)
         new = jaxarm.control_step(p, state, excitation)
         hand = jaxarm.endpoint(p, new.theta)
         speed = jnp.linalg.norm(jaxarm.endpoint_jacobian(p, new.theta) @ new.omega)
         record = Trajectory(new.theta, new.omega, new.activation, hand, jnp.linalg.norm(target - hand), speed,
                             dtheta, excitation, commanded)
-        return (new, excitation), record
+        return (new, excitation, pa_memory, aa_memory), record
 
-    return jax.lax.scan(control, (start, jnp.zeros(9, p.dtype)), None, length=steps)[1]
+    initial = (start, jnp.zeros(9, p.dtype), position_angle.initial_memory(), angle_activation.initial_memory())
+    return jax.lax.scan(control, initial, None, length=steps)[1]
 
 
 def _check(p, start_state, targets, steps, epsilon_m):
@@ -222,10 +247,24 @@ def _network_angle_activation(features, params, obs, dtheta):
     return features.decode(forward(net, features.encode(obs, dtheta, p)))
 
 
+def _recurrent_network(features, params, memory, obs, *args):
+    net, p = params
+    memory, y = recurrent_step_one(net, memory, features.encode(obs, *args, p))
+    return memory, features.decode(y)
+
+
+def _zero_node_values(features, params):
+    net, _ = params
+    return jnp.zeros(net.node_bias.shape, jnp.float32)
+
+
 def network_policy(net, features, p) -> Policy:
     """A NEAT network (`jaxneat.network.Networks` of one genome, or of P genomes for
     `run_reaches_population`) as a policy stage, with the input/output scaling `features`
-    (`experiments.features.PositionAngleFeatures` or `AngleActivationFeatures`) for the arm `p`."""
+    (`experiments.features.PositionAngleFeatures` or `AngleActivationFeatures`) for the arm `p`.
+
+    A `jaxneat.recurrent.RecurrentNetworks` gives a stateful stage: one `recurrent_step_one` per control
+    step, its node values the memory (zero at the start of every reach)."""
     if isinstance(features, PositionAngleFeatures):
         apply = _network_position_angle
     elif isinstance(features, AngleActivationFeatures):
@@ -236,4 +275,6 @@ def network_policy(net, features, p) -> Policy:
     if net.num_inputs != features.num_inputs or net.num_outputs != features.num_outputs:
         raise ValueError(f"network has {net.num_inputs} inputs and {net.num_outputs} outputs; the features "
                          f"need {features.num_inputs} and {features.num_outputs}")
+    if isinstance(net, RecurrentNetworks):
+        return Policy(_recurrent_network, features, (net, p), population_axes=(0, None), memory=_zero_node_values)
     return Policy(apply, features, (net, p), population_axes=(0, None))

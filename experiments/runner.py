@@ -256,8 +256,9 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
                     save_checkpoint(checkpoint, state)
                 budget.tick()
             best = neat.best(state)
-            save_genome(rf.file("controllers", f"{name}.{key}.genome.json"), best)
-            save_genome(rf.file("controllers", f"{name}.genome.json"), best)
+            recurrent = not neat_config.feed_forward
+            save_genome(rf.file("controllers", f"{name}.{key}.genome.json"), best, recurrent)
+            save_genome(rf.file("controllers", f"{name}.genome.json"), best, recurrent)
             own = entries(state)
             write_json(rf.file("controllers", f"{name}.history.json"), [_history_row(h) for h in state.history])
             return {"previous_wall_s": previous_wall, "generations": len(own)}  # earlier sessions count too
@@ -352,12 +353,14 @@ def load_features(path):
 
 
 def single_network(genome, neat_config):
-    """The compiled network of one genome (`jaxneat.network.Networks` without the population axis)."""
+    """The compiled network of one genome without the population axis: `jaxneat.network.Networks`, or
+    `jaxneat.recurrent.RecurrentNetworks` for a recurrent config."""
     import jax
 
-    from jaxneat import NEAT, Population, compile_networks
+    from jaxneat import NEAT, Population, compile_networks, compile_recurrent
 
-    nets = compile_networks(Population.from_genomes([genome]), activations=NEAT(neat_config).activations)
+    compile_population = compile_networks if neat_config.feed_forward else compile_recurrent
+    nets = compile_population(Population.from_genomes([genome]), activations=NEAT(neat_config).activations)
     return jax.tree.map(lambda a: a[0], nets)
 
 

@@ -10,10 +10,13 @@ import pytest
 
 import jaxarm
 from experiments import control
+from jaxneat import recurrent_step_one
 
 P = jaxarm.default_params()
 STEPS = 4
 rollout_jit = jax.jit(jaxarm.rollout)  # an eager rollout would compile its scan at every call
+control_step_jit = jax.jit(jaxarm.control_step)
+recurrent_step_one_jit = jax.jit(recurrent_step_one)
 
 
 def constant(config, params, obs):
@@ -114,6 +117,66 @@ def test_bad_arguments_are_named():
                             jnp.zeros((2, 2)), steps=2)
     with pytest.raises(ValueError, match="population"):
         control.run_reaches_population(P, pa, aa, start, jnp.zeros((1, 2)), steps=2, population="nets")
+
+
+def recurrent_angle_activation(size):
+    """A population of random recurrent Angle-Activation genomes (3 dtheta inputs -> 9 excitations; hidden
+    nodes, backward connections and self-loops) and its features (excitations = 0.2 x outputs)."""
+    from experiments.features import AngleActivationFeatures
+    from jaxneat import compile_recurrent
+    from test_recurrent import SMOOTH, random_recurrent_population
+
+    pop = random_recurrent_population(np.random.default_rng(4), size, 3, 9, 20, 96, 4)
+    pop.conn_weight *= 0.5  # a milder network: the comparisons below measure rounding, not chaos
+    f = AngleActivationFeatures.for_arm(P, inputs=("dtheta",), excitation_scale=0.2)
+    return compile_recurrent(pop, activations=SMOOTH), f
+
+
+def python_loop(net, f, target, steps, reset_memory=False):
+    """(excitations (steps, 9), theta (steps, 3)) of one reach from rest, step by step in Python: the
+    constant Position-Angle stage of `policies`, then one `recurrent_step_one` per control step."""
+    state, previous = jaxarm.rest_state(P), jnp.zeros(9, P.dtype)
+    memory = jnp.zeros(net.node_bias.shape, jnp.float32)
+    excitations, thetas = [], []
+    for _ in range(steps):
+        obs = control.observe(P, state, target, previous)
+        dtheta = jnp.full(3, 0.01, P.dtype)  # every target is farther than epsilon
+        if reset_memory:
+            memory = jnp.zeros_like(memory)
+        memory, y = recurrent_step_one_jit(net, memory, f.encode(obs, dtheta, P))
+        previous = jnp.clip(f.decode(y), 0.0, 1.0)
+        state = control_step_jit(P, state, previous)
+        excitations.append(np.asarray(previous))
+        thetas.append(np.asarray(state.theta))
+    return np.array(excitations), np.array(thetas)
+
+
+def test_recurrent_policy_carries_its_memory_through_the_loop():
+    nets, f = recurrent_angle_activation(3)
+    pa, _ = policies()
+    population = control.run_reaches_population(P, pa, control.network_policy(nets, f, P), jaxarm.rest_state(P),
+                                                TARGETS, steps=STEPS)
+    assert population.excitation.shape == (STEPS, 3, 2, 9)
+    moved = 0.0
+    for member in range(3):
+        net = jax.tree.map(lambda a: a[member], nets)
+        single = control.run_reaches(P, pa, control.network_policy(net, f, P), jaxarm.rest_state(P), TARGETS,
+                                     steps=STEPS)
+        for i in range(2):  # every reach starts from zero node values
+            excitation, theta = python_loop(net, f, TARGETS[i], STEPS)
+            # The loop fuses the same float32 arithmetic differently (a vmapped matrix product, FMA): each
+            # pre-activation (<= 20 terms |w v| < 2) moves by < 20 * 2 * 6e-8 = 2.4e-6, times a slope <= 1.23
+            # and the 0.2 scale: < 1e-6 in an excitation per step; over 4 steps of these mild networks the
+            # excitations agree within 2e-6 and the joint angles, which integrate them, within 1e-6 rad.
+            for traj in (single.excitation[:, i], population.excitation[:, member, i]):
+                np.testing.assert_allclose(traj, excitation, rtol=0, atol=2e-6)
+            for traj in (single.theta[:, i], population.theta[:, member, i]):
+                np.testing.assert_allclose(traj, theta, rtol=0, atol=1e-6)
+            forgetful, _ = python_loop(net, f, TARGETS[i], STEPS, reset_memory=True)
+            moved = max(moved, float(np.abs(forgetful - excitation).max()))
+    assert moved > 1e-3  # without the carried node values the excitations differ: the memory is used
+    with pytest.raises(TypeError, match="stateful"):
+        control.network_policy(jax.tree.map(lambda a: a[0], nets), f, P)(None, None)
 
 
 # Input/output scaling of the network policies (experiments.features)
