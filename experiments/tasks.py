@@ -186,6 +186,8 @@ class ClosedLoopTask:
     p: the arm; position_angle: the fixed Position-Angle `Policy`; features: the Angle-Activation
     network's `AngleActivationFeatures`; start_state: an ArmState for all reaches or one per reach;
     targets (R, 2) m; steps, epsilon_m: the MSAP loop; hold_steps, tolerance_m, cap_m: the cost.
+    The networks may be `jaxneat.recurrent.RecurrentNetworks` (a recurrent config): their node values are
+    then carried through the control steps of every reach (`experiments.control.network_policy`).
     """
 
     @classmethod

@@ -166,8 +166,9 @@ def test_recurrent_policy_carries_its_memory_through_the_loop():
             excitation, theta = python_loop(net, f, TARGETS[i], STEPS)
             # The loop fuses the same float32 arithmetic differently (a vmapped matrix product, FMA): each
             # pre-activation (<= 20 terms |w v| < 2) moves by < 20 * 2 * 6e-8 = 2.4e-6, times a slope <= 1.23
-            # and the 0.2 scale: < 1e-6 in an excitation per step; over 4 steps of these mild networks the
-            # excitations agree within 2e-6 and the joint angles, which integrate them, within 1e-6 rad.
+            # and the 0.2 scale: < 1e-6 in an excitation per step, and 4 steps of these mild networks barely
+            # amplify it; the joint angles (~1 rad) integrate the excitations at float32 resolution (1.2e-7).
+            # Seen on an AVX-512 Xeon: 4.5e-8 and 1.2e-7.
             for traj in (single.excitation[:, i], population.excitation[:, member, i]):
                 np.testing.assert_allclose(traj, excitation, rtol=0, atol=2e-6)
             for traj in (single.theta[:, i], population.theta[:, member, i]):

@@ -124,6 +124,21 @@ def test_constraints_between_keys():
         "controllers.angle_activation_paper.stages.0.near_target_boost: only for Position-Angle nets")
     assert error_of("[controllers.position_angle]\nneat = { refine_every = 5 }").startswith(
         "controllers.position_angle.neat.refine_every: gradient refinement is not part of reach runs")
+    assert error_of("[controllers.angle_activation_working]\nrecurrent = true\nneat = { refine_every = 5 }") == (
+        "controllers.angle_activation_working.neat.refine_every: must be 0 with feed_forward = false (gradient "
+        "refinement is for feed-forward networks), got 5")
+    assert error_of("[controllers.angle_activation_paper]\nenabled = true\nrecurrent = true").startswith(
+        "controllers.angle_activation_paper.stages.0.fitness: a recurrent network (recurrent = true) trains on "
+        "closed-loop reaches only")
+    assert error_of("[controllers.position_angle]\nneat = { feed_forward = false }").startswith(
+        "controllers.position_angle.neat.feed_forward: set by the Angle-Activation controllers' recurrent option")
+
+
+def test_the_recurrent_option_makes_the_neat_config_recurrent():
+    config = schema.parse_text("[controllers.angle_activation_working]\nrecurrent = true")
+    assert not config.controllers.angle_activation_working.neat_config("c").feed_forward
+    assert schema.parse_text("").controllers.angle_activation_working.neat_config("c").feed_forward
+    assert config.controllers.position_angle.neat_config("c").feed_forward
 
 
 def test_a_partial_table_keeps_the_defaults_of_its_parent():

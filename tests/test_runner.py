@@ -22,9 +22,11 @@ def without_times(value):
     return value
 
 
-def start(folder, text, resume=False):
-    config = schema.resolve(text, assignments=["figures.enabled=false"])  # figures: tests/test_cli.py
-    runner.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, resume=resume)
+def start(folder, text, resume=False, assignments=()):
+    assignments = ["figures.enabled=false", *assignments]  # figures: tests/test_cli.py
+    config = schema.resolve(text, assignments=assignments)
+    runner.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, assignments=assignments,
+                   resume=resume)
 
 
 def results(folder):
@@ -64,6 +66,49 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, uninte
     metrics, files = results(tmp_path)
     assert metrics == uninterrupted[0]
     assert files == uninterrupted[1]
+
+
+# A recurrent Angle-Activation network on the smoke config, cut down to 1 Position-Angle generation and 3
+# closed-loop ones (checkpoints every 2): stopping after 3 generations resumes from its mid-stage checkpoint.
+RECURRENT = [
+    "controllers.angle_activation_working.recurrent=true",
+    'controllers.position_angle.stages=[{fitness = "regression", generations = 1}]',
+    'controllers.angle_activation_working.stages=[{fitness = "closed_loop", generations = 3, steps = 6, '
+    'hold_steps = 3, position_angle = "neat"}]',
+]
+
+
+def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterrupted_result(tmp_path):
+    from jaxneat import load_genome
+
+    text = SMOKE.read_text()
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    start(straight, text, assignments=RECURRENT)
+    runner.run(straight, echo=lambda line: None)
+    start(resumed, text, assignments=RECURRENT)
+    with pytest.raises(runner.Interrupted):
+        runner.run(resumed, echo=lambda line: None, stop_after_generations=3)
+    lines = []
+    start(resumed, text, resume=True, assignments=RECURRENT)
+    runner.run(resumed, echo=lines.append)
+    assert "[angle_activation_working 0_closed_loop] resumed from checkpoints/angle_activation_working." \
+           "0_closed_loop.npz at generation 2" in lines
+    assert results(resumed) == results(straight)
+    saved = json.loads((straight / "controllers" / "angle_activation_working.genome.json").read_text())
+    assert saved["network"] == "recurrent"
+    assert json.loads((straight / "controllers" / "position_angle.genome.json").read_text())["network"] == \
+        "feed_forward"
+    load_genome(straight / "controllers" / "angle_activation_working.genome.json")  # validates as recurrent
+    metrics = json.loads((straight / "metrics.json").read_text())
+    evaluated = metrics["reach"]["neat_pa+neat_aa_working"]
+    assert evaluated["summary"]["n"] == 3
+    # the reach command's policy (loaded genome, one network) on the evaluation's batch of targets: the same
+    # reaches; float32 rounding of another batch layout, as in tests/test_cli.py
+    config = runner.config_as_run(straight)
+    targets = metrics["evaluation"]["targets_m"] + [list(runner.figure_target(runner.arm_params(config), config))]
+    again = runner.reach_targets(straight, targets)
+    for row, expected in zip(again["targets"], evaluated["targets"]):
+        assert row["final_error_m"] == pytest.approx(expected["final_error_m"], rel=1e-5, abs=1e-7)
 
 
 def test_resume_refuses_another_config(tmp_path):
