@@ -17,12 +17,15 @@ import numpy as np
 
 from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population
 from jaxneat.network import Networks, compile_networks, forward
+from jaxneat.recurrent import RecurrentNetworks, compile_recurrent
 
 __all__ = ["evaluate_genome", "genome_network"]
 
 
-def genome_network(genome: Genome, activations: Sequence[int | str] | None = None) -> Networks:
-    """The compiled network of one genome: a ``Networks`` without the leading genome axis, for ``forward``.
+def genome_network(genome: Genome, activations: Sequence[int | str] | None = None,
+                   recurrent: bool = False) -> Networks | RecurrentNetworks:
+    """The compiled network of one genome: a ``Networks`` without the leading genome axis, for ``forward``
+    (``recurrent``: a ``RecurrentNetworks`` without it, for ``recurrent_step_one``).
 
     ``activations``: the activation functions (indices or names) the compiled code handles. The default, the
     functions the genome's hidden and output nodes use, is the cheapest correct set; pass a run's own set
@@ -34,7 +37,8 @@ def genome_network(genome: Genome, activations: Sequence[int | str] | None = Non
     if activations is None:
         computed = np.isin(genome.node_kind, (NODE_HIDDEN, NODE_OUTPUT))
         activations = np.unique(genome.node_activation[computed]).tolist()
-    nets = compile_networks(Population.from_genomes([genome]), activations=activations)
+    compile_population = compile_recurrent if recurrent else compile_networks
+    nets = compile_population(Population.from_genomes([genome]), activations=activations)
     return jax.tree.map(lambda leaf: leaf[0], nets)
 
 
