@@ -12,6 +12,7 @@ from jaxneat.batch import BatchNetworks, NEATBatch
 from jaxneat.checkpoint import load_checkpoint, save_checkpoint
 from jaxneat.config import PRESETS, ConfigError, NEATConfig
 from jaxneat.draw import draw
+from jaxneat.envs import episode_returns, evaluate_episodes, scaled_action
 from jaxneat.evaluate import evaluate_genome, genome_network
 from jaxneat.genome import (
     NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome, Population, concatenate, validate,
@@ -34,6 +35,7 @@ __all__ = [
     "load_checkpoint", "save_checkpoint",
     "PRESETS", "ConfigError", "NEATConfig",
     "draw",
+    "episode_returns", "evaluate_episodes", "scaled_action",
     "evaluate_genome", "genome_network",
     "NODE_BIAS", "NODE_HIDDEN", "NODE_INPUT", "NODE_OUTPUT", "Genome", "Population", "concatenate", "validate",
     "genome_from_dict", "genome_to_dict", "load_genome", "save_genome",

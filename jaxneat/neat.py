@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
 
 from jaxneat import stagnation
@@ -124,6 +125,16 @@ class NEAT:
         """Whether ``nets`` (of ``state``) outgrew the list sizes reserved for its capacities."""
         return nets.sizes != reserved_sizes(state.population, self.depth_capacity)
 
+    def generation_key(self, state: NEATState):
+        """The JAX PRNG key of ``state``'s generation (a raw uint32 (2,) key, as ``jax.random.PRNGKey`` gives),
+        for a fitness with randomness (environment episodes): a function of the run's random stream, fixed
+        by its seed, and of ``state.generation`` alone, so the same seed gives the same keys, every generation
+        a new one, and a resumed run (``load_checkpoint``) the keys it would have had. It does not advance the
+        state's generator, so evolution is the same whether or not it is used."""
+        stream = int(state.rng_state["state"]["inc"])  # the PCG64 stream increment: constant over a run
+        words = np.random.SeedSequence(entropy=stream, spawn_key=(state.generation,)).generate_state(2, np.uint32)
+        return jnp.asarray(words, jnp.uint32)
+
     def best(self, state: NEATState) -> Genome:
         """The best genome of all evaluated generations (its ``fitness`` set)."""
         if state.best_genome is None:
@@ -220,10 +231,13 @@ class NEAT:
 
     def run(self, fitness_fn: Callable[[Any], Any], generations: int, fitness_threshold: float | None = None,
             reporters: Sequence | None = None, *, seed: int = 0, state: NEATState | None = None,
-            refinement=None) -> RunResult:
+            refinement=None, with_key: bool = False) -> RunResult:
         """Evolve for up to ``generations`` generations from ``init(seed)`` (or from ``state``).
 
-        ``fitness_fn(nets)`` gets the compiled networks of the whole population and returns a (P,) array.
+        ``fitness_fn(nets)`` gets the compiled networks of the whole population and returns a (P,) array; with
+        ``with_key=True`` it is called as ``fitness_fn(nets, key)`` with the generation's PRNG key
+        (``generation_key``: reproducible from the seed, new every generation, the same after a resume), e.g.
+        for ``jaxneat.envs.evaluate_episodes``.
         Stops early once the best fitness of a generation reaches ``fitness_threshold``. ``reporters``
         default to one ``StdOutReporter``; pass ``[]`` for silence. ``refinement``: a
         ``jaxneat.refine.Refinement`` (the differentiable loss), required exactly when the config's
@@ -244,11 +258,16 @@ class NEAT:
         for _ in range(generations):
             start = time.perf_counter()
             nets = self.networks(state)
-            fitness = np.asarray(fitness_fn(nets))
+            if with_key:
+                key = self.generation_key(state)
+                evaluate = lambda nets, key=key: fitness_fn(nets, key)  # refinement re-scores with this key too
+            else:
+                evaluate = fitness_fn
+            fitness = np.asarray(evaluate(nets))
             eval_seconds = time.perf_counter() - start
             refine_info = None
             if self.config.refine_due(state.generation):
-                state, fitness, refine_info = refine.refine(self, state, fitness, refinement, fitness_fn, nets)
+                state, fitness, refine_info = refine.refine(self, state, fitness, refinement, evaluate, nets)
             grown = self.networks_grown(state, nets)
             state, info = self.tell(state, fitness, eval_seconds=eval_seconds, refine_info=refine_info,
                                     networks_grown=grown)
