@@ -23,17 +23,17 @@ class PointMass:
 
     def __init__(self, limit=30):
         self.limit = limit
-        self.resets = 0  # Python side effect: counts traces of the helper
+        self.traces = 0  # a Python side effect: counts the traces of the helper's loop body
 
     def _obs(self, state, goal):
         return jnp.stack([goal - state["x"], state["x"]])
 
     def reset(self, key, goal):
-        self.resets += 1
         state = {"x": jax.random.uniform(key, (), minval=-1.0, maxval=1.0), "t": jnp.int32(0)}
         return self._obs(state, goal), state
 
     def step(self, key, state, action, goal):
+        self.traces += 1
         noise_key, reset_key = jax.random.split(key)
         x = state["x"] + 0.2 * jnp.clip(action[0], -1, 1) + 0.02 * jax.random.normal(noise_key)
         moved = {"x": x, "t": state["t"] + 1}
@@ -147,7 +147,7 @@ def test_recurrent_returns_match_a_plain_python_loop_with_the_state_reset_per_ep
 
 
 def test_done_masks_rewards_and_freezes_the_episode():
-    neat = point_mass_neat(pop_size=5)
+    neat = NEAT(NEATConfig.preset("paper", num_inputs=1, num_outputs=1, pop_size=5))
     nets = neat.networks(neat.init(0))
     env, key = Counter(), jax.random.PRNGKey(0)
     lengths = np.array([int(env.reset(k, None)[1]["length"]) for k in
@@ -159,6 +159,10 @@ def test_done_masks_rewards_and_freezes_the_episode():
     np.testing.assert_array_equal(capped, np.broadcast_to(np.minimum(lengths, 4), (5, 16)))
     own = np.asarray(episode_returns(nets, env, None, key, num_episodes=16, max_steps=20, shared_episodes=False))
     assert not (own == own[0]).all()  # each genome its own episodes
+
+
+def without_timings(history):
+    return [{k: v for k, v in info.items() if not k.endswith("_seconds")} for info in history]
 
 
 def test_a_run_compiles_the_helper_once_and_gets_a_new_reproducible_key_every_generation(tmp_path):
@@ -175,12 +179,13 @@ def test_a_run_compiles_the_helper_once_and_gets_a_new_reproducible_key_every_ge
 
     fitness, keys = runner()
     result = neat.run(fitness, generations=6, reporters=[], seed=1, with_key=True)
-    assert env.resets == 1  # traced once: the networks' shapes and the static arguments do not change
+    assert env.traces == 1  # traced once: the networks' shapes and the static arguments do not change
     assert len({k.tobytes() for k in keys}) == 6
     assert [h["grown_nodes"] + h["grown_conns"] for h in result.history] == [0] * 6
 
     again, again_keys = runner()
-    assert neat.run(again, generations=6, reporters=[], seed=1, with_key=True).history == result.history
+    repeat = neat.run(again, generations=6, reporters=[], seed=1, with_key=True)
+    assert without_timings(repeat.history) == without_timings(result.history)
     np.testing.assert_array_equal(again_keys, keys)
     other, other_keys = runner()
     neat.run(other, generations=1, reporters=[], seed=2, with_key=True)
@@ -192,8 +197,8 @@ def test_a_run_compiles_the_helper_once_and_gets_a_new_reproducible_key_every_ge
     rest, rest_keys = runner()
     resumed = neat.run(rest, generations=3, reporters=[], state=load_checkpoint(tmp_path / "run.npz"), with_key=True)
     np.testing.assert_array_equal(first_keys + rest_keys, keys)
-    assert resumed.history == result.history
-    assert env.resets == 1
+    assert without_timings(resumed.history) == without_timings(result.history)
+    assert env.traces == 1
 
 
 @dataclasses.dataclass(frozen=True)
