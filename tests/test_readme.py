@@ -65,6 +65,13 @@ def check_drive_it_yourself(out):
     assert abs(recomputed - float(match.group(2))) < 4 * 2 * 0.0005 + 1e-4
 
 
+def check_environment_run(out):
+    match = re.search(r"best mean return ([\d.]+) after (\d+) generations", out)
+    assert match, out
+    # Rewards are in [0, 1] per step over at most 20 steps; a run that found nothing would print 0.
+    assert 0 < float(match.group(1)) <= 20 and match.group(2) == "10"
+
+
 def check_neat_batch(out):
     runs = re.findall(r"pop (\d+) seed (\d+): best fitness ([\d.]+), (\d+) generations", out)
     assert [(size, seed) for size, seed, _, _ in runs] == [("20", "0"), ("20", "1"), ("50", "0"), ("50", "1")]
@@ -88,6 +95,7 @@ BLOCKS = [
      "assert 0 <= float(activations.min()) and float(activations.max()) <= 1\n"),
     ("jaxneat: XOR with NEAT.run", check_xor_run, ""),
     ("jaxneat: drive it yourself, one genome", check_drive_it_yourself, ""),
+    ("jaxneat: a population in an environment", check_environment_run, ""),
     ("table1: NEATBatch", check_neat_batch, ""),
     ("claims: gradient refinement", check_refinement, ""),
 ]
