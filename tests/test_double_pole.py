@@ -213,6 +213,16 @@ def test_failure_bounds_are_strict_and_symmetric(index, bound):
             assert bool(dp.out_of_bounds(P, jnp.asarray(q))) is failed
 
 
+def test_non_finite_states_fail():
+    for index in range(6):
+        for value in (np.nan, np.inf):
+            q = np.zeros(6)
+            q[index] = value
+            assert bool(dp.out_of_bounds(P, jnp.asarray(q)))
+    _, state = dp.reset(None, P)
+    assert bool(dp.step(None, state, jnp.nan, P)[4]["failed"])  # a NaN network output ends the episode
+
+
 def test_reset_and_step_api():
     obs, state = dp.reset(jax.random.PRNGKey(0), P)
     np.testing.assert_array_equal(obs, np.float32([0.0, 0.0, 0.07, 0.0, 0.0, 0.0]))

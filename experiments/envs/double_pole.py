@@ -191,11 +191,12 @@ def decision_step(params: DoublePoleParams, q, action):
 
 
 def out_of_bounds(params: DoublePoleParams, q):
-    """True where the cart has left the track or a pole has passed the failure angle (strict bounds);
-    ``q`` (..., 6) or a tuple of its 6 components."""
-    x, _, theta1, _, theta2, _ = q if isinstance(q, tuple) else _components(q)
-    return ((jnp.abs(x) > params.track_half_length) | (jnp.abs(theta1) > params.failure_angle)
-            | (jnp.abs(theta2) > params.failure_angle))
+    """True where the cart has left the track or a pole has passed the failure angle (strict bounds), or
+    the state is not finite (e.g. a NaN action); ``q`` (..., 6) or a tuple of its 6 components."""
+    x, x_dot, theta1, theta1_dot, theta2, theta2_dot = q if isinstance(q, tuple) else _components(q)
+    within = ((jnp.abs(x) <= params.track_half_length) & (jnp.abs(theta1) <= params.failure_angle)
+              & (jnp.abs(theta2) <= params.failure_angle))
+    return ~(within & jnp.isfinite(x_dot) & jnp.isfinite(theta1_dot) & jnp.isfinite(theta2_dot))
 
 
 def damping_term(q):

@@ -79,6 +79,7 @@ FEED_FORWARD_EACH = Controller(_no_memory, _each_genome_step)
 class Episodes(NamedTuple):
     steps: jax.Array  # (P, B) int32: decisions balanced (the failing decision not counted)
     damping: jax.Array  # (P, B): sum of damping_term over the last DAMPING_WINDOW balanced decisions
+    decisions: jax.Array  # () int32: decisions simulated before the loop stopped (early out)
 
 
 def standard_starts(params: double_pole.DoublePoleParams, population: int) -> jax.Array:
@@ -139,8 +140,8 @@ def run_episodes(params: double_pole.DoublePoleParams, controller: Controller, n
     q = tuple(starts[..., i] for i in range(6))
     carry = (jnp.zeros((), jnp.int32), q, jnp.ones(batch, bool), jnp.zeros(batch, jnp.int32),
              controller.init(nets, batch), window)
-    _, _, _, steps, _, window = jax.lax.while_loop(running, body, carry)
-    return Episodes(steps, window.sum(-1) if track_damping else jnp.zeros(batch, starts.dtype))
+    decisions, _, _, steps, _, window = jax.lax.while_loop(running, body, carry)
+    return Episodes(steps, window.sum(-1) if track_damping else jnp.zeros(batch, starts.dtype), decisions)
 
 
 def damping_fitness(steps, damping):
