@@ -1,5 +1,5 @@
 """Experiment configs (experiments.config): defaults, validation errors with dotted paths, --set overrides,
-the shipped configs, and the README's key table against the schema."""
+the shipped configs, and the documented key tables (docs/configuration.md) against the schemas."""
 
 import dataclasses
 import inspect

@@ -156,7 +156,6 @@ def test_bang_bang_actions_use_full_force():
 # ---- the benchmark ---------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("argv, message", [
-    (["--velocities", "no", "--runs", "1"], "needs recurrent networks"),
     (["--velocities", "maybe"], "--velocities must be yes or no"),
     (["--velocities", "yes", "--runs", "0"], "--runs and --generations must be >= 1"),
     (["--velocities", "yes", "--action", "pwm"], "--action must be one of"),
@@ -178,9 +177,13 @@ def test_run_once_markov_and_non_markov_pipelines(tmp_path):
     assert 0 < markov["best_steps"] < 100_000
     # the non-Markovian loop (damping fitness, 100,000-decision test of the best untested genome,
     # generalisation) run with feed-forward controllers, which cannot solve it: the loop itself is checked
-    task = bench.non_markov_task(pb.FEED_FORWARD, pb.FEED_FORWARD_EACH)
+    task = bench.non_markov_task(pb.FEED_FORWARD, pb.FEED_FORWARD_EACH, feed_forward=True)
     record = bench.run_once(task, seed=0, generations=2, config_overrides=small, log=lambda *a, **k: None)
     assert record["solved"] is False and record["best_steps"] <= pb.GRUAU_STEPS
+    # and with the task's own recurrent networks (node values carried from decision to decision)
+    recurrent = bench.run_once(bench.non_markov_task(), seed=0, generations=2, config_overrides=small,
+                               log=lambda *a, **k: None)
+    assert recurrent["solved"] is False and 0 < recurrent["best_steps"] <= pb.GRUAU_STEPS
     summary = bench.summarise([markov, record, {**markov, "solved": True, "evaluations": 300, "generalization": 10,
                                                 "hidden_nodes": 1, "enabled_connections": 8},
                                {**markov, "solved": True, "evaluations": 500, "generalization": 30,

@@ -8,8 +8,8 @@
   delta_t = 4.0 (NEAT paper), recurrent networks; fitness = the damping fitness of Gruau et al. (1996) over
   1,000 decisions. Each generation the best genome not tested before must balance 100,000 decisions and then
   1,000 decisions from at least 200 of the 625 generalisation start states. The NEAT paper: 33,184
-  evaluations, generalisation 286 on average. Needs recurrent networks with state in jaxneat
-  (``jaxneat.recurrent_state`` / ``recurrent_step``); until they exist this task exits with status 2.
+  evaluations, generalisation 286 on average. The networks are jaxneat's recurrent networks with state
+  (``jaxneat.recurrent_state`` / ``recurrent_step``).
 
 Evaluations are counted as the NEAT reference code does: population x (generations before the solving one)
 + the winner's position in the solving generation (1-based). A run that does not solve within
@@ -59,10 +59,13 @@ def markov_task(**kwargs) -> Task:
     return Task(True, pb.FEED_FORWARD, pb.FEED_FORWARD_EACH, {}, **kwargs)
 
 
-def non_markov_task(controller: pb.Controller, single_controller: pb.Controller, **kwargs) -> Task:
-    # NEAT paper, section 5 (pole balancing without velocities): population 1,000, c3 = 3.0, delta_t = 4.0.
-    overrides = dict(pop_size=1000, compatibility_weight_coefficient=3.0, compatibility_threshold=4.0)
-    return Task(False, controller, single_controller, overrides, **kwargs)
+def non_markov_task(controller: pb.Controller | None = None, single_controller: pb.Controller | None = None,
+                    feed_forward: bool = False, **kwargs) -> Task:
+    """Without velocities. NEAT paper, section 5: population 1,000, add-link probability 0.3 (its setting for
+    the larger population), c3 = 3.0, delta_t = 4.0; recurrent networks (default controllers: ``RECURRENT``)."""
+    overrides = dict(pop_size=1000, conn_add_prob=0.3, compatibility_weight_coefficient=3.0,
+                     compatibility_threshold=4.0, feed_forward=feed_forward)
+    return Task(False, controller or RECURRENT, single_controller or RECURRENT, overrides, **kwargs)
 
 
 def _take(nets, index):
@@ -82,14 +85,14 @@ def run_once(task: Task, seed: int, generations: int, config_overrides: dict | N
     config = NEATConfig.preset("paper", num_inputs=task.num_inputs, num_outputs=1,
                                **{**task.neat_overrides, **(config_overrides or {})})
     neat = NEAT(config)
-    state, nets, eval_s, tested = neat.init(seed), None, 0.0, set()
+    state, eval_s, tested = neat.init(seed), 0.0, set()
     starts = pb.standard_starts(task.env, config.pop_size)
     long_test = dict(max_steps=task.env.max_steps, velocities=task.velocities, action_mode=task.action_mode)
     record = dict(seed=seed, solved=False, generations=generations, evaluations=None, hidden_nodes=None,
                   enabled_connections=None, generalization=None, best_steps=0)
     for generation in range(1, generations + 1):
         t0 = time.perf_counter()
-        nets = neat.networks(state, grow_from=nets)
+        nets = neat.networks(state)
         if task.velocities:
             steps = np.asarray(pb.run_episodes(task.env, task.controller, nets, starts, **long_test).steps[:, 0])
             fitness = steps.astype(np.float64)
@@ -184,8 +187,8 @@ def _recurrent_step(nets, memory, x):
     return jaxneat.recurrent_step(nets, memory, x)
 
 
-# Recurrent networks with state, through the API planned for jaxneat (recurrent_state / recurrent_step, the
-# same call for a whole population and for a slice of it); not available (nor run) until jaxneat has it.
+# Recurrent networks with state (jaxneat.recurrent_state / recurrent_step: the same call for a whole
+# population and for a slice of it).
 RECURRENT = pb.Controller(_recurrent_init, _recurrent_step)
 
 
@@ -211,11 +214,8 @@ def main(argv=None) -> None:
         _fail(f"--json: folder {str(args.json.parent)!r} does not exist")
     if args.velocities == "yes":
         task = markov_task(action_mode=args.action)
-    elif not hasattr(jaxneat, "recurrent_step"):
-        _fail("--velocities no needs recurrent networks with state (jaxneat.recurrent_step), which jaxneat "
-              "does not have yet")
     else:
-        task = non_markov_task(RECURRENT, RECURRENT, action_mode=args.action)
+        task = non_markov_task(action_mode=args.action)
     overrides = {} if args.pop is None else {"pop_size": args.pop}
     try:
         config = NEATConfig.preset("paper", num_inputs=task.num_inputs, num_outputs=1,
