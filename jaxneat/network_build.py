@@ -67,10 +67,14 @@ class ListSizes:
     final: int  # connections from non-input nodes into outputs
     depth_capacity: int  # deepest network: depth_capacity - 1 levels below the sources and outputs
 
+    def values(self) -> tuple[int, ...]:
+        """The sizes in field order (``dataclasses.astuple`` without its deep copy, which costs more)."""
+        return (self.sources, self.level_width, self.level_conn_width, self.final, self.depth_capacity)
+
     def doubled_until(self, needed: "ListSizes") -> "ListSizes":
         """Each size doubled until it holds ``needed``'s."""
         grow = lambda size, need: size if need <= size else size << max(0, (-(-need // size) - 1).bit_length())
-        return ListSizes(*(grow(a, b) for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(needed))))
+        return ListSizes(*(grow(a, b) for a, b in zip(self.values(), needed.values())))
 
 
 def default_depth_capacity(node_capacity: int, num_fixed_nodes: int) -> int:
@@ -103,7 +107,8 @@ def list_capacities(size: int, node_capacity: int, conn_capacity: int, num_fixed
 )
 @dataclasses.dataclass(frozen=True)
 class Networks:
-    """Compiled networks of P genomes (every array has the leading genome axis P).
+    """Compiled networks of P genomes (every array has the leading genome axis P; ``compile_networks``
+    gives host NumPy arrays, which a jitted function taking them moves to its device).
 
     Compiled position ``k`` (0 .. K-1, K = N - num_fixed_inputs) is genome node slot
     ``num_fixed_inputs + k``; outputs are the first ``num_outputs`` positions. The last five fields place
@@ -289,10 +294,11 @@ def node_depths(population: Population) -> np.ndarray:
     return _topology(population, _fed(population), n_in + n_bias)[3]
 
 
-def reserved_sizes(population: Population, depth_capacity: int | None = None) -> ListSizes:
+def reserved_sizes(population: Population, depth_capacity: int | None = None,
+                   layout: tuple[int, int, int] | None = None) -> ListSizes:
     """The list sizes reserved for ``population`` (``list_capacities`` of its size and capacities) with
-    ``depth_capacity`` (default: ``default_depth_capacity``)."""
-    n_in, n_bias, n_out = _fixed_layout(population)
+    ``depth_capacity`` (default: ``default_depth_capacity``); ``layout``: its ``_fixed_layout`` if known."""
+    n_in, n_bias, n_out = _fixed_layout(population) if layout is None else layout
     n_fixed = n_in + n_bias + n_out
     N = population.node_capacity
     depth_capacity = default_depth_capacity(N, n_fixed) if depth_capacity is None else int(depth_capacity)
@@ -303,7 +309,8 @@ def reserved_sizes(population: Population, depth_capacity: int | None = None) ->
 
 def compile_networks(population: Population, activations: Sequence[int | str] | None = None,
                      depth_capacity: int | None = None, min_sizes: ListSizes | None = None) -> Networks:
-    """Compile every genome of ``population`` for the device (NumPy topology analysis, then transfer).
+    """Compile every genome of ``population`` for the device (NumPy topology analysis; the arrays stay on
+    the host until a jitted function takes them).
 
     ``activations``: the activation functions (indices or names) the compiled code must handle. The default,
     the whole table, is always correct and never changes between generations, but evaluates every function
@@ -322,10 +329,10 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     """
     P, N = population.node_id.shape
     C = population.conn_in.shape[1]
-    n_in, n_bias, n_out = _fixed_layout(population)
+    n_in, n_bias, n_out = layout = _fixed_layout(population)
     n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
     K = N - n_src
-    reserve = reserved_sizes(population, depth_capacity)
+    reserve = reserved_sizes(population, depth_capacity, layout)
     fed = _fed(population)
     activations_used = _resolve_activations(population, fed, activations)
 
@@ -355,7 +362,7 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
         LOG.warning("compile_networks: the population needs %s, more than the reserved %s: lists grown to %s "
                     "(the evaluation compiles for the new shapes)", needed, reserve, sizes)
     if min_sizes is not None:
-        sizes = ListSizes(*map(max, dataclasses.astuple(sizes), dataclasses.astuple(min_sizes)))
+        sizes = ListSizes(*map(max, sizes.values(), min_sizes.values()))
 
     # Value-pool rows of the sources and level nodes; entries of the connections in their lists.
     W, V = sizes.level_width, sizes.level_conn_width
@@ -389,9 +396,11 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
         conn_level_entry=conn_level_entry,
         conn_final_entry=conn_final_entry,
     )
+    # Host arrays: the jitted call that takes them transfers them in its C++ dispatch, several times faster
+    # than a jax.device_put of the fifteen arrays here.
     as_device = lambda a: np.ascontiguousarray(a, np.int32 if a.dtype.kind in "iu" else a.dtype)
     return Networks(
-        **jax.device_put(jax.tree.map(as_device, arrays)),
+        **{name: as_device(a) for name, a in arrays.items()},
         num_inputs=n_in,
         num_fixed_inputs=n_src,
         num_outputs=n_out,
