@@ -35,6 +35,12 @@ def lookup(sorted_values: np.ndarray, sorted_valid: np.ndarray, queries: np.ndar
     return (pos - query_rows.astype(np.int64) * width).clip(0, width - 1), found
 
 
+def used_width(valid: np.ndarray) -> int:
+    """1 + the last slot (column) that is valid in any row of ``valid`` (R, M); 0 if none: the slots past it
+    are empty in every row, so work on ``[:, :used_width(valid)]`` sees every gene."""
+    return int(valid.shape[1] - np.argmax(valid.any(axis=0)[::-1])) if valid.any() else 0
+
+
 def unique(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sorted unique values and, for every value, the index of its unique value (a lean ``np.unique``)."""
     values = np.asarray(values).reshape(-1)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxneat.arrays import lookup, row_keys, unique
+from jaxneat.arrays import lookup, row_keys, unique, used_width
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
 from jaxneat.genome import CONN_FIELDS, NODE_FIELDS, NODE_HIDDEN, NODE_OUTPUT, Population, next_pow2
@@ -123,7 +123,9 @@ def sort_genes(pop: Population, genomes: np.ndarray) -> None:
     """Restore the slot order (nodes by id, connections by innovation) of ``genomes`` in place."""
     for fields, key_field, valid_field in ((NODE_FIELDS, "node_id", "node_valid"),
                                            (CONN_FIELDS, "conn_innovation", "conn_valid")):
-        keys = row_keys(getattr(pop, key_field)[genomes], getattr(pop, valid_field)[genomes])
+        # Slots past the rows' last valid gene are empty everywhere and stay where they are.
+        used = used_width(getattr(pop, valid_field)[genomes])
+        keys = row_keys(getattr(pop, key_field)[genomes, :used], getattr(pop, valid_field)[genomes, :used])
         unsorted = np.any(keys[:, 1:] < keys[:, :-1], axis=1)
         rows, keys = genomes[unsorted], keys[unsorted]
         if rows.size == 0:
@@ -131,7 +133,7 @@ def sort_genes(pop: Population, genomes: np.ndarray) -> None:
         order = np.argsort(keys, axis=1, kind="stable")
         for name in fields:
             field = getattr(pop, name)
-            field[rows] = np.take_along_axis(field[rows], order, axis=1)
+            field[rows, :used] = np.take_along_axis(field[rows, :used], order, axis=1)
 
 
 def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np.random.Generator,
@@ -194,18 +196,20 @@ def add_connections(pop: Population, selected: np.ndarray, config: NEATConfig, r
     genomes = np.flatnonzero(selected)
     if genomes.size == 0:
         return pop, record
-    node_id, node_valid = pop.node_id[genomes], pop.node_valid[genomes]
-    conn_valid = pop.conn_valid[genomes]
-    in_slot, _ = lookup(node_id, node_valid, pop.conn_in[genomes])
-    out_slot, _ = lookup(node_id, node_valid, pop.conn_out[genomes])
-    adj = adjacency(pop.node_capacity, in_slot, out_slot, conn_valid)
-    kind = pop.node_kind[genomes]
+    # Valid slots are a prefix: the pairs (in row-major order) and their closure need only the used slots.
+    n_slots, n_used_conns = used_width(pop.node_valid[genomes]), used_width(pop.conn_valid[genomes])
+    node_id, node_valid = pop.node_id[genomes, :n_slots], pop.node_valid[genomes, :n_slots]
+    conn_valid = pop.conn_valid[genomes, :n_used_conns]
+    in_slot, _ = lookup(node_id, node_valid, pop.conn_in[genomes, :n_used_conns])
+    out_slot, _ = lookup(node_id, node_valid, pop.conn_out[genomes, :n_used_conns])
+    adj = adjacency(n_slots, in_slot, out_slot, conn_valid)
+    kind = pop.node_kind[genomes, :n_slots]
     target = node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
     # Pair (u, v) is admissible when u -> v is new and, feed-forward, v does not already reach u (no cycle).
     admissible = node_valid[:, :, None] & target[:, None, :] & ~adj
     if config.feed_forward:
         admissible &= ~np.swapaxes(reachability(adj), 1, 2)
-        diagonal = np.arange(pop.node_capacity)
+        diagonal = np.arange(n_slots)
         admissible[:, diagonal, diagonal] = False
     admissible = admissible.reshape(genomes.size, -1)
     n_pairs = admissible.sum(axis=1)
@@ -217,7 +221,6 @@ def add_connections(pop: Population, selected: np.ndarray, config: NEATConfig, r
     node_id = node_id[has_pair]
     if genomes.size == 0:
         return pop, record
-    n_slots = pop.node_capacity
     n_conns = pop.conn_valid[genomes].sum(axis=1)
     pop, fits = make_room(pop, node_valid[has_pair].sum(axis=1), n_conns + 1, config, counts)
     genomes, flat, node_id, n_conns = genomes[fits], flat[fits], node_id[fits], n_conns[fits]
