@@ -5,7 +5,8 @@ The environment is any object with
     env.reset(key, params) -> (obs, state)
     env.step(key, state, action, params) -> (obs, state, reward, done, info)
 
-(gymnax environments, or your own). :func:`episode_returns` plays ``num_episodes`` episodes of at most
+(gymnax environments, or your own; gymnax 1.x's ``step`` returns ``(obs, state, reward, terminated,
+truncated, info)``, also accepted, with done = terminated or truncated). :func:`episode_returns` plays ``num_episodes`` episodes of at most
 ``max_steps`` steps with every genome of ``nets`` (feed-forward ``Networks`` through ``forward_population``,
 or ``RecurrentNetworks`` through ``recurrent_step``, their node values reset to zero at the start of every
 episode) and gives the (P, episodes) undiscounted returns; :func:`evaluate_episodes` their mean per genome,
@@ -114,7 +115,12 @@ def episode_returns(nets: Networks | RecurrentNetworks, env, env_params, key, *,
     init_net_state, policy_step = _policy(nets)
 
     def env_step(step_key, state, action, params):
-        next_obs, next_state, reward, done, _ = env.step(step_key, state, action, params)
+        result = env.step(step_key, state, action, params)
+        if len(result) == 6:  # (obs, state, reward, terminated, truncated, info): gymnax >= 1.0
+            next_obs, next_state, reward, terminated, truncated, _ = result
+            done = jnp.logical_or(terminated, truncated)
+        else:
+            next_obs, next_state, reward, done, _ = result
         return jnp.reshape(next_obs, -1), next_state, jnp.asarray(reward, jnp.float32), jnp.asarray(done, bool)
 
     def running(carry):

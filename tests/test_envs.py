@@ -73,6 +73,14 @@ class Counter:
         return jnp.zeros(1), {"t": t, "length": state["length"]}, jnp.float32(1.0), t >= state["length"], {}
 
 
+class TruncatedCounter(Counter):
+    """``Counter`` with gymnax 1.x's step: (obs, state, reward, terminated, truncated, info), ended by truncation."""
+
+    def step(self, key, state, action, params):
+        obs, state, reward, done, info = super().step(key, state, action, params)
+        return obs, state, reward, jnp.bool_(False), done, info
+
+
 def evolved_state(neat, generations=6, seed=0):
     """A population with hidden nodes and extra connections (random fitness drives the topology mutations)."""
     state = neat.init(seed)
@@ -157,6 +165,8 @@ def test_done_masks_rewards_and_freezes_the_episode():
     np.testing.assert_array_equal(returns, np.broadcast_to(lengths, (5, 16)))  # small integers: exact
     capped = np.asarray(episode_returns(nets, env, None, key, num_episodes=16, max_steps=4))
     np.testing.assert_array_equal(capped, np.broadcast_to(np.minimum(lengths, 4), (5, 16)))
+    six = np.asarray(episode_returns(nets, TruncatedCounter(), None, key, num_episodes=16, max_steps=20))
+    np.testing.assert_array_equal(six, returns)
     own = np.asarray(episode_returns(nets, env, None, key, num_episodes=16, max_steps=20, shared_episodes=False))
     assert not (own == own[0]).all()  # each genome its own episodes
 
