@@ -83,10 +83,16 @@ class NEATConfig:
     node_add_split_bias: bool = True  # False: never split a connection from the bias node (unless it is the
     # genome's only enabled connection): a hidden node fed by the bias alone is a constant
     conn_add_prob: float = 0.05
+    single_structural_mutation: bool = False  # True: at most one of add node (node_add_prob) / add connection
+    # (conn_add_prob) per offspring, one draw (probabilities scaled down when they sum above 1; neat-python)
+    mutate_attributes_with_structure: bool = True  # False: an offspring that got a structural mutation gets no
+    # weight, bias, response, activation or enabled mutation in that generation (Stanley's reference code)
     enabled_mutate_rate: float = 0.0  # per connection gene: the enabled flag is redrawn (50/50)
 
     # Crossover.
     mutate_only_prob: float = 0.25  # offspring from mutation without crossover
+    mate_only_prob: float = 0.0  # crossover offspring left unmutated (Stanley's reference code: 0.2), unless
+    # both parents carry the same genes and weights (then the child would be a copy)
     interspecies_mating_rate: float = 0.001
     crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
 
@@ -178,7 +184,8 @@ _FIELDS = {f.name: f for f in dataclasses.fields(NEATConfig)}
 _PROBABILITIES = (
     "activation_mutate_rate", "bias_mutate_rate", "bias_replace_rate", "response_mutate_rate",
     "response_replace_rate", "weight_mutate_genome_prob", "weight_mutate_rate", "weight_replace_rate",
-    "node_add_prob", "conn_add_prob", "enabled_mutate_rate", "mutate_only_prob", "interspecies_mating_rate",
+    "node_add_prob", "conn_add_prob", "enabled_mutate_rate", "mutate_only_prob", "mate_only_prob",
+    "interspecies_mating_rate",
     "crossover_disable_prob",
 )
 _NON_NEGATIVE = (

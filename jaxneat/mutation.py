@@ -57,14 +57,34 @@ def mutate_values(values: np.ndarray, mask: np.ndarray, config: NEATConfig, gene
     flat[replaced] = sample_initial(config, gene, rng, replaced.size)
 
 
+def structural_choices(config: NEATConfig, rng: np.random.Generator, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(add node, add connection) boolean masks for ``size`` offspring.
+
+    Independent draws, or with ``single_structural_mutation`` one draw that picks at most one of them
+    (both probabilities scaled down by their sum when it exceeds 1).
+    """
+    p_node, p_conn = config.node_add_prob, config.conn_add_prob
+    if not config.single_structural_mutation:
+        return rng.random(size) < p_node, rng.random(size) < p_conn
+    scale = max(1.0, p_node + p_conn)
+    u = rng.random(size) * scale
+    node = u < p_node
+    return node, ~node & (u < p_node + p_conn)
+
+
 def mutate(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random.Generator,
            record: InnovationRecord, counts: dict) -> tuple[Population, InnovationRecord]:
-    """Apply every mutation to the genomes ``rows`` (boolean (P,) mask); structural counts go to ``counts``."""
-    mutate_attributes(pop, rows, config, rng)
-    pop, record = add_nodes(pop, rows & (rng.random(pop.size) < config.node_add_prob), config, rng, record,
-                            counts)
-    pop, record = add_connections(pop, rows & (rng.random(pop.size) < config.conn_add_prob), config, rng,
-                                  record, counts)
+    """Apply every mutation to the genomes ``rows`` (boolean (P,) mask); structural counts go to ``counts``.
+
+    The structural mutations are drawn first, so that with ``mutate_attributes_with_structure = false`` the
+    structurally mutated offspring keep their parents' weights (and other attributes) unchanged.
+    """
+    node, conn = structural_choices(config, rng, pop.size)
+    node, conn = rows & node, rows & conn
+    attribute_rows = rows if config.mutate_attributes_with_structure else rows & ~(node | conn)
+    mutate_attributes(pop, attribute_rows, config, rng)
+    pop, record = add_nodes(pop, node, config, rng, record, counts)
+    pop, record = add_connections(pop, conn, config, rng, record, counts)
     return pop, record
 
 

@@ -7,7 +7,7 @@ members are ranked by fitness; the best ``survival_threshold`` fraction (at leas
 ``elitism`` members of species with at least ``elitism_min_species_size`` members are copied unchanged;
 ``mutate_only_prob`` of the other offspring are mutated copies of one parent, the rest are crossovers, whose
 second parent comes from another species with probability ``interspecies_mating_rate``. Every offspring that
-is not an elite is mutated.
+is not an elite is mutated, except a ``mate_only_prob`` fraction of the crossovers (whose parents differ).
 """
 
 from __future__ import annotations
@@ -69,6 +69,16 @@ def allocate_offspring(shares: np.ndarray, sizes: np.ndarray, allowed: np.ndarra
     return offspring
 
 
+def same_genes(pop: Population, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether genomes a[i] and b[i] hold the same connection genes with the same weights (compatibility
+    distance 0: crossing them only copies them). Genes are sorted by innovation, so slots line up."""
+    width = int(pop.conn_count[np.concatenate([a, b])].max(initial=0))
+    valid_a, valid_b = pop.conn_valid[a, :width], pop.conn_valid[b, :width]
+    same = (valid_a == valid_b) & (~valid_a | ((pop.conn_innovation[a, :width] == pop.conn_innovation[b, :width])
+                                               & (pop.conn_weight[a, :width] == pop.conn_weight[b, :width])))
+    return np.all(same, axis=1)
+
+
 def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: np.ndarray,
               config: NEATConfig, rng: np.random.Generator, record: InnovationRecord,
               counts: dict) -> tuple[Population, InnovationRecord]:
@@ -118,6 +128,10 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
         nxt = crossover(nxt, child_rows[crossing], pop, other[crossing], union[crossing], config, rng, counts)
     mutated = np.ones(nxt.size, bool)
     mutated[elite_rows] = False
+    if config.mate_only_prob > 0:
+        unmutated = crossing & (rng.random(m) < config.mate_only_prob)
+        unmutated[unmutated] = ~same_genes(pop, first[unmutated], partner[unmutated])
+        mutated[child_rows[unmutated]] = False
     nxt, record = mutate(nxt, mutated, config, rng, record, counts)
     counts["interspecies"] = counts.get("interspecies", 0) + int(np.sum(crossing & interspecies))
     return nxt, record

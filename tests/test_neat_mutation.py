@@ -239,3 +239,70 @@ def _with_cycle(pop):
     pop.conn_enabled[0, c:c + 2] = True
     pop.conn_valid[0, c:c + 2] = True
     return pop
+
+
+def _offspring_changes(before, after):
+    """Per genome: (new node genes, new connection genes, whether any inherited weight changed)."""
+    nodes = after.node_valid.sum(axis=1) - before.node_valid.sum(axis=1)
+    conns = after.conn_valid.sum(axis=1) - before.conn_valid.sum(axis=1)
+    changed = np.zeros(before.size, bool)
+    for i in range(before.size):
+        old, new = before.genome(i), after.genome(i)
+        weight = dict(zip(new.conn_innovation.tolist(), new.conn_weight.tolist()))
+        changed[i] = any(weight[k] != w for k, w in zip(old.conn_innovation.tolist(), old.conn_weight.tolist()))
+    return nodes, conns, changed
+
+
+def _grown_population(c, size, seed):
+    """Genomes with a few hidden nodes, so that both add-node and add-connection have room to act."""
+    pop, record = start(size, c, node_capacity=16, conn_capacity=32, seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(3):
+        pop, record = add_nodes(pop, np.ones(size, bool), c, rng, record, {})
+    return pop, record, rng
+
+
+def test_exclusive_structural_mutation_as_in_the_reference_code():
+    """single_structural_mutation + mutate_attributes_with_structure = false: over thousands of offspring none
+    gets both a new node and a new connection, none with a structural mutation has a weight perturbed, and
+    the two kinds occur at their configured rates."""
+    c = config(node_add_prob=0.3, conn_add_prob=0.4, weight_mutate_genome_prob=1.0, weight_mutate_rate=1.0,
+               weight_replace_rate=0.0, single_structural_mutation=True, mutate_attributes_with_structure=False)
+    pop, record, rng = _grown_population(c, 3000, seed=2)
+    before = pop.copy()
+    counts = {}
+    pop, record = mutate(pop, np.ones(pop.size, bool), c, rng, record, counts)
+    validate(pop)
+    nodes, conns, changed = _offspring_changes(before, pop)
+    got_node, got_conn = nodes == 1, (nodes == 0) & (conns == 1)
+    assert not np.any((nodes == 1) & (conns != 2)), "an offspring with a new node also got a new connection"
+    assert not np.any(changed & (got_node | got_conn)), "a structurally mutated offspring had weights perturbed"
+    # Every other offspring had its weights perturbed, except those drawn for add connection without a free pair.
+    assert np.sum(~changed & ~(got_node | got_conn)) == counts.get("conn_add_no_pair", 0)
+    # Binomial rates over 3000 offspring: standard deviations 0.0084 and 0.0089; 5 sigma bounds.
+    assert abs(got_node.mean() - 0.3) < 0.042
+    assert abs(got_conn.mean() - 0.4) < 0.045
+
+
+def test_independent_structural_mutations_by_default():
+    """The default (neat-python) draws add node and add connection independently and mutates the weights of
+    every offspring, structural or not: the check above fails on it."""
+    c = config(node_add_prob=0.3, conn_add_prob=0.4, weight_mutate_genome_prob=1.0, weight_mutate_rate=1.0,
+               weight_replace_rate=0.0)
+    pop, record, rng = _grown_population(c, 3000, seed=3)
+    before = pop.copy()
+    pop, record = mutate(pop, np.ones(pop.size, bool), c, rng, record, {})
+    nodes, conns, changed = _offspring_changes(before, pop)
+    both = (nodes == 1) & (conns == 3)
+    assert abs(both.mean() - 0.3 * 0.4) < 0.03  # 5 sigma of a binomial rate 0.12 over 3000
+    assert np.all(changed)
+
+
+def test_single_structural_mutation_scales_probabilities_that_sum_above_one():
+    from jaxneat.mutation import structural_choices
+
+    c = config(node_add_prob=0.9, conn_add_prob=0.6, single_structural_mutation=True)
+    node, conn = structural_choices(c, np.random.default_rng(0), 20000)
+    assert not np.any(node & conn)
+    # 0.9 / 1.5 and 0.6 / 1.5; 5 sigma of binomial rates over 20000 draws: 0.017.
+    assert abs(node.mean() - 0.6) < 0.017 and abs(conn.mean() - 0.4) < 0.017

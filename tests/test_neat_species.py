@@ -145,3 +145,28 @@ def test_reproduce_keeps_size_copies_champions_and_selects_survivors():
     nxt, _ = reproduce(pop, fitness, member, offspring, small, np.random.default_rng(1), record, {})
     assert nxt.conn_weight[0, 0] == pop.conn_weight[11, 0]
     assert set(nxt.conn_weight[9:, 0]) <= set(pop.conn_weight[18:20, 0])
+
+
+@pytest.mark.parametrize("mate_only_prob", [0.0, 0.5])
+def test_mate_only_prob_leaves_crossovers_of_different_parents_unmutated(mate_only_prob):
+    """Parents: genomes 0 and 2 carry the same genes (weights 1), genome 1 weights 2. A crossover child of
+    1 with 0 or 2 has weights in {1, 2} unless mutated; of the 9 equally likely ordered parent pairs 4 have
+    different genes, so a fraction mate_only_prob * 4/9 of the children stays unmutated."""
+    c = CONFIG.replace(mutate_only_prob=0.0, mate_only_prob=mate_only_prob, survival_threshold=1.0,
+                       weight_mutate_genome_prob=1.0, weight_mutate_rate=1.0, weight_replace_rate=0.0,
+                       node_add_prob=0.0, conn_add_prob=0.0, interspecies_mating_rate=0.0)
+    pop = weight_genomes([1.0, 2.0, 1.0])
+    record = InnovationRecord.from_population(pop, next_node_id=4)
+    n = 3000
+    nxt, _ = reproduce(pop, Fitness.clean(np.ones(3)), np.zeros(3, np.int64), np.array([n]), c,
+                       np.random.default_rng(0), record, {})
+    weights = nxt.conn_weight[nxt.conn_valid].reshape(n, 3)
+    unmutated = np.all((weights == 1.0) | (weights == 2.0), axis=1)
+    if mate_only_prob == 0:
+        assert not unmutated.any()
+    else:  # 5 standard deviations of a binomial rate 2/9 over 3000 children: 0.038
+        assert abs(unmutated.mean() - mate_only_prob * 4 / 9) < 0.038
+    # Unmutated children mix both parents' weights (never a copy of one genome from a same-gene pair only).
+    if mate_only_prob:
+        mixed = unmutated & np.any(weights == 1.0, axis=1) & np.any(weights == 2.0, axis=1)
+        assert mixed.sum() > 0.5 * unmutated.sum()

@@ -13,6 +13,7 @@ genome of that generation; its hidden nodes and enabled connections are reported
 
     python -m experiments.bench.xor                      # 100 seeds, both criteria, both libraries
     python -m experiments.bench.xor --runs 10 --criteria a --libraries jaxneat --set weight_mutate_power=1.0
+    python -m experiments.bench.xor --first-seed 100 --runs 100 --criteria a --libraries jaxneat
 """
 
 from __future__ import annotations
@@ -232,6 +233,7 @@ def parse_overrides(items: list[str]) -> dict:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + runs - 1")
     parser.add_argument("--generations", type=int, default=300)
     parser.add_argument("--pop", type=int, default=150)
     parser.add_argument("--criteria", nargs="+", default=["a", "b"], choices=sorted(CRITERIA))
@@ -253,7 +255,7 @@ def main(argv=None) -> None:
         results = {}
         for library in args.libraries:
             results[library] = []
-            for seed in range(args.runs):
+            for seed in range(args.first_seed, args.first_seed + args.runs):
                 outcome = runners[library](seed, criterion)
                 results[library].append(outcome)
                 if not args.quiet:
