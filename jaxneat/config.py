@@ -95,6 +95,8 @@ class NEATConfig:
     # both parents carry the same genes and weights (then the child would be a copy)
     interspecies_mating_rate: float = 0.001
     crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
+    crossover_tie_genes: str = "union"  # parents of equal fitness: the child inherits the disjoint and excess
+    # genes of both ("union"), or of the parent with fewer genes only ("smaller", Stanley's reference code)
 
     # Compatibility distance delta = c1 E / N + c2 D / N + c3 W.
     compatibility_threshold: float = 3.0
@@ -206,6 +208,7 @@ _CHOICES = {
     "weight_mutate_type": ("gaussian", "uniform"),
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
+    "crossover_tie_genes": ("union", "smaller"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
 

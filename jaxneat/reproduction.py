@@ -6,7 +6,8 @@ remainder rounding, so the population size stays exact). Stagnant species get no
 members are ranked by fitness; the best ``survival_threshold`` fraction (at least 2) may be parents; the best
 ``elitism`` members of species with at least ``elitism_min_species_size`` members are copied unchanged;
 ``mutate_only_prob`` of the other offspring are mutated copies of one parent, the rest are crossovers, whose
-second parent comes from another species with probability ``interspecies_mating_rate``. Every offspring that
+second parent comes from another species with probability ``interspecies_mating_rate``; parents of equal
+fitness pass on the disjoint and excess genes of both, or of the smaller one (``crossover_tie_genes``). Every offspring that
 is not an elite is mutated, except a ``mate_only_prob`` fraction of the crossovers (whose parents differ).
 """
 
@@ -110,10 +111,14 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
         far_partner = pick(elsewhere)
         interspecies = rng.random(m) < config.interspecies_mating_rate
         partner = np.where(interspecies, far_partner, partner)
+    tie = score[partner] == score[first]
     second_better = score[partner] > score[first]
+    if config.crossover_tie_genes == "smaller":
+        gene_count = pop.conn_count
+        second_better |= tie & (gene_count[partner] < gene_count[first])
     fitter = np.where(second_better, partner, first)
     other = np.where(second_better, first, partner)
-    union = (score[partner] == score[first]) & (partner != first)
+    union = tie & (partner != first) & (config.crossover_tie_genes == "union")
     crossing = ~mutate_only
 
     # Output order: per species, elites then children.

@@ -170,3 +170,22 @@ def test_mate_only_prob_leaves_crossovers_of_different_parents_unmutated(mate_on
     if mate_only_prob:
         mixed = unmutated & np.any(weights == 1.0, axis=1) & np.any(weights == 2.0, axis=1)
         assert mixed.sum() > 0.5 * unmutated.sum()
+
+
+@pytest.mark.parametrize("tie_genes", ["union", "smaller"])
+def test_crossover_of_equally_fit_parents_takes_both_or_the_smaller_ones_genes(tie_genes):
+    """A (6 genes) and B (5 genes, 2 of them not in A), equally fit: a child of A and B holds the genes of both
+    ("union") or exactly B's ("smaller", B has fewer genes)."""
+    c = CONFIG.replace(mutate_only_prob=0.0, crossover_tie_genes=tie_genes, node_add_prob=0.0, conn_add_prob=0.0,
+                       interspecies_mating_rate=0.0)
+    pop = Population.from_genomes([A, B], node_capacity=8, conn_capacity=16)
+    record = InnovationRecord.from_population(pop, next_node_id=6)
+    nxt, _ = reproduce(pop, Fitness.clean(np.ones(2)), np.zeros(2, np.int64), np.array([400]), c,
+                       np.random.default_rng(0), record, {})
+    validate(nxt)
+    genes = {frozenset(nxt.genome(i).conn_innovation.tolist()) for i in range(nxt.size)}
+    a, b = frozenset(A.conn_innovation.tolist()), frozenset(B.conn_innovation.tolist())
+    if tie_genes == "smaller":
+        assert genes == {a, b}
+    else:
+        assert a | b in genes
