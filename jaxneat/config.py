@@ -325,7 +325,7 @@ _PAPER = dict(
     mutate_only_prob=0.25,
     interspecies_mating_rate=0.001,
     crossover_disable_prob=0.75,
-    compatibility_threshold=3.0,
+    compatibility_threshold=1.5,  # the paper's 3.0 measured worse here (PAPER_OPEN_CHOICES, docs/xor_ablations.md)
     compatibility_excess_coefficient=1.0,
     compatibility_disjoint_coefficient=1.0,
     compatibility_weight_coefficient=0.4,
@@ -368,6 +368,18 @@ PAPER_OPEN_CHOICES = {
                           "worse on XOR)",
     "species_elitism": "2: the paper does not say what keeps the population alive when every species "
                        "stagnates; the two best species are protected",
+    "compatibility_threshold": "1.5, not the paper's 3.0 (a deviation, not an open choice): with 3.0 an "
+                               "add-node child (2 new genes, distance 2 + 0.4 W) mostly stays in its parent's "
+                               "species, and on XOR (criterion of the paper, pop 150) 3.0 averaged 37-42 "
+                               "generations with 4.0 hidden nodes in the winners; 1.0 / 1.5 / 2.0 / 2.5 / 3.0 / 4.0 "
+                               "were measured (docs/xor_ablations.md) and 1.5 was best (about 30 generations, "
+                               "2.6-2.8 hidden nodes, no failure)",
+    "single_structural_mutation / mutate_attributes_with_structure / mate_only_prob / crossover_tie_genes":
+        "off / on / 0 / union (neat-python-like): Stanley's reference code allows one structural mutation per "
+        "offspring and then no weight mutation, leaves 20 % of crossover children unmutated and gives equally "
+        "fit parents' extra genes from the smaller parent only; on XOR (30 seeds each) none of these, alone or "
+        "together, changed the generations or the winners' size beyond the seed noise "
+        "(docs/xor_ablations.md), so the preset keeps the simpler rules",
 }
 
 # neat-python's stock XOR example config (examples/xor/config-feedforward). Differences that remain:

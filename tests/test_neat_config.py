@@ -14,7 +14,9 @@ def paper(**overrides):
 def test_paper_preset_holds_the_papers_settings():
     c = paper()
     assert (c.compatibility_excess_coefficient, c.compatibility_disjoint_coefficient,
-            c.compatibility_weight_coefficient, c.compatibility_threshold) == (1.0, 1.0, 0.4, 3.0)
+            c.compatibility_weight_coefficient) == (1.0, 1.0, 0.4)
+    # The paper's threshold is 3.0; the preset's 1.5 is a measured deviation, documented with its reason.
+    assert c.compatibility_threshold == 1.5 and "compatibility_threshold" in PAPER_OPEN_CHOICES
     assert c.compatibility_normalize_min_genes == 20
     assert (c.weight_mutate_genome_prob, c.weight_mutate_rate, c.weight_replace_rate) == (0.8, 0.9, 0.1)
     assert (c.node_add_prob, c.conn_add_prob) == (0.03, 0.05)
