@@ -138,12 +138,13 @@ def test_non_finite_fitness_counts_as_worst_and_is_reported():
 
 def test_complete_extinction_raises_or_resets():
     flat = np.ones(60)
-    neat = NEAT(config(species_elitism=0, max_stagnation=1))
+    # compatibility_threshold 3.0: few new species form after the first generations, so all soon stagnate.
+    neat = NEAT(config(species_elitism=0, max_stagnation=1, compatibility_threshold=3.0))
     state = neat.init(0)
     with pytest.raises(CompleteExtinctionError, match="every species stagnated"):
         for _ in range(10):  # new species appear for a while; with a flat fitness all of them stagnate
             state, _ = neat.tell(state, flat)
-    neat = NEAT(config(species_elitism=0, max_stagnation=1, reset_on_extinction=True))
+    neat = NEAT(config(species_elitism=0, max_stagnation=1, reset_on_extinction=True, compatibility_threshold=3.0))
     state, info = neat.init(0), {"extinctions": 0}
     for _ in range(10):
         state, info = neat.tell(state, flat)
