@@ -372,8 +372,8 @@ PAPER_OPEN_CHOICES = {
                                "add-node child (2 new genes, distance 2 + 0.4 W) mostly stays in its parent's "
                                "species, and on XOR (criterion of the paper, pop 150) 3.0 averaged 37-42 "
                                "generations with 4.0 hidden nodes in the winners; 1.0 / 1.5 / 2.0 / 2.5 / 3.0 / 4.0 "
-                               "were measured (docs/xor_ablations.md) and 1.5 was best (about 30 generations, "
-                               "2.6-2.8 hidden nodes, no failure)",
+                               "were measured (docs/xor_ablations.md) and 1.5 was best (30.8 generations and 2.7 hidden "
+                               "nodes on the 60 tuning seeds; 34.0 and 3.2 on 100 fresh seeds, no failure)",
     "single_structural_mutation / mutate_attributes_with_structure / mate_only_prob / crossover_tie_genes":
         "off / on / 0 / union (neat-python-like): Stanley's reference code allows one structural mutation per "
         "offspring and then no weight mutation, leaves 20 % of crossover children unmutated and gives equally "
