@@ -87,12 +87,20 @@ class NEATConfig:
     node_add_split_bias: bool = True  # False: never split a connection from the bias node (unless it is the
     # genome's only enabled connection): a hidden node fed by the bias alone is a constant
     conn_add_prob: float = 0.05
+    single_structural_mutation: bool = False  # True: at most one of add node (node_add_prob) / add connection
+    # (conn_add_prob) per offspring, one draw (probabilities scaled down when they sum above 1; neat-python)
+    mutate_attributes_with_structure: bool = True  # False: an offspring that got a structural mutation gets no
+    # weight, bias, response, activation or enabled mutation in that generation (Stanley's reference code)
     enabled_mutate_rate: float = 0.0  # per connection gene: the enabled flag is redrawn (50/50)
 
     # Crossover.
     mutate_only_prob: float = 0.25  # offspring from mutation without crossover
+    mate_only_prob: float = 0.0  # crossover offspring left unmutated (Stanley's reference code: 0.2), unless
+    # both parents carry the same genes and weights (then the child would be a copy)
     interspecies_mating_rate: float = 0.001
     crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
+    crossover_tie_genes: str = "union"  # parents of equal fitness: the child inherits the disjoint and excess
+    # genes of both ("union"), or of the parent with fewer genes only ("smaller", Stanley's reference code)
 
     # Compatibility distance delta = c1 E / N + c2 D / N + c3 W.
     compatibility_threshold: float = 3.0
@@ -204,7 +212,8 @@ _FIELDS = {f.name: f for f in dataclasses.fields(NEATConfig)}
 _PROBABILITIES = (
     "activation_mutate_rate", "bias_mutate_rate", "bias_replace_rate", "response_mutate_rate",
     "response_replace_rate", "weight_mutate_genome_prob", "weight_mutate_rate", "weight_replace_rate",
-    "node_add_prob", "conn_add_prob", "enabled_mutate_rate", "mutate_only_prob", "interspecies_mating_rate",
+    "node_add_prob", "conn_add_prob", "enabled_mutate_rate", "mutate_only_prob", "mate_only_prob",
+    "interspecies_mating_rate",
     "crossover_disable_prob",
 )
 _NON_NEGATIVE = (
@@ -225,6 +234,7 @@ _CHOICES = {
     "weight_mutate_type": ("gaussian", "uniform"),
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
+    "crossover_tie_genes": ("union", "smaller"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
 
@@ -340,7 +350,7 @@ _PAPER = dict(
     mutate_only_prob=0.25,
     interspecies_mating_rate=0.001,
     crossover_disable_prob=0.75,
-    compatibility_threshold=3.0,
+    compatibility_threshold=1.5,  # the paper's 3.0 measured worse here (PAPER_OPEN_CHOICES, docs/xor_ablations.md)
     compatibility_excess_coefficient=1.0,
     compatibility_disjoint_coefficient=1.0,
     compatibility_weight_coefficient=0.4,
@@ -383,6 +393,18 @@ PAPER_OPEN_CHOICES = {
                           "worse on XOR)",
     "species_elitism": "2: the paper does not say what keeps the population alive when every species "
                        "stagnates; the two best species are protected",
+    "compatibility_threshold": "1.5, not the paper's 3.0 (a deviation, not an open choice): with 3.0 an "
+                               "add-node child (2 new genes, distance 2 + 0.4 W) mostly stays in its parent's "
+                               "species, and on XOR (criterion of the paper, pop 150) 3.0 averaged 37-42 "
+                               "generations with 4.0 hidden nodes in the winners; 1.0 / 1.5 / 2.0 / 2.5 / 3.0 / 4.0 "
+                               "were measured (docs/xor_ablations.md) and 1.5 was best (30.8 generations and 2.7 hidden "
+                               "nodes on the 60 tuning seeds; 34.0 and 3.2 on 100 fresh seeds, no failure)",
+    "single_structural_mutation / mutate_attributes_with_structure / mate_only_prob / crossover_tie_genes":
+        "off / on / 0 / union (neat-python-like): Stanley's reference code allows one structural mutation per "
+        "offspring and then no weight mutation, leaves 20 % of crossover children unmutated and gives equally "
+        "fit parents' extra genes from the smaller parent only; on XOR (30 seeds each) none of these, alone or "
+        "together, changed the generations or the winners' size beyond the seed noise "
+        "(docs/xor_ablations.md), so the preset keeps the simpler rules",
 }
 
 # neat-python's stock XOR example config (examples/xor/config-feedforward). Differences that remain:

@@ -6,8 +6,9 @@ remainder rounding, so the population size stays exact). Stagnant species get no
 members are ranked by fitness; the best ``survival_threshold`` fraction (at least 2) may be parents; the best
 ``elitism`` members of species with at least ``elitism_min_species_size`` members are copied unchanged;
 ``mutate_only_prob`` of the other offspring are mutated copies of one parent, the rest are crossovers, whose
-second parent comes from another species with probability ``interspecies_mating_rate``. Every offspring that
-is not an elite is mutated.
+second parent comes from another species with probability ``interspecies_mating_rate``; parents of equal
+fitness pass on the disjoint and excess genes of both, or of the smaller one (``crossover_tie_genes``). Every offspring that
+is not an elite is mutated, except a ``mate_only_prob`` fraction of the crossovers (whose parents differ).
 """
 
 from __future__ import annotations
@@ -69,6 +70,16 @@ def allocate_offspring(shares: np.ndarray, sizes: np.ndarray, allowed: np.ndarra
     return offspring
 
 
+def same_genes(pop: Population, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether genomes a[i] and b[i] hold the same connection genes with the same weights (compatibility
+    distance 0: crossing them only copies them). Genes are sorted by innovation, so slots line up."""
+    width = int(pop.conn_count[np.concatenate([a, b])].max(initial=0))
+    valid_a, valid_b = pop.conn_valid[a, :width], pop.conn_valid[b, :width]
+    same = (valid_a == valid_b) & (~valid_a | ((pop.conn_innovation[a, :width] == pop.conn_innovation[b, :width])
+                                               & (pop.conn_weight[a, :width] == pop.conn_weight[b, :width])))
+    return np.all(same, axis=1)
+
+
 def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: np.ndarray,
               config: NEATConfig, rng: np.random.Generator, record: InnovationRecord,
               counts: dict) -> tuple[Population, InnovationRecord]:
@@ -100,10 +111,14 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
         far_partner = pick(elsewhere)
         interspecies = rng.random(m) < config.interspecies_mating_rate
         partner = np.where(interspecies, far_partner, partner)
+    tie = score[partner] == score[first]
     second_better = score[partner] > score[first]
+    if config.crossover_tie_genes == "smaller":
+        gene_count = pop.conn_count
+        second_better |= tie & (gene_count[partner] < gene_count[first])
     fitter = np.where(second_better, partner, first)
     other = np.where(second_better, first, partner)
-    union = (score[partner] == score[first]) & (partner != first)
+    union = tie & (partner != first) & (config.crossover_tie_genes == "union")
     crossing = ~mutate_only
 
     # Output order: per species, elites then children.
@@ -118,6 +133,10 @@ def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: 
         nxt = crossover(nxt, child_rows[crossing], pop, other[crossing], union[crossing], config, rng, counts)
     mutated = np.ones(nxt.size, bool)
     mutated[elite_rows] = False
+    if config.mate_only_prob > 0:
+        unmutated = crossing & (rng.random(m) < config.mate_only_prob)
+        unmutated[unmutated] = ~same_genes(pop, first[unmutated], partner[unmutated])
+        mutated[child_rows[unmutated]] = False
     nxt, record = mutate(nxt, mutated, config, rng, record, counts)
     counts["interspecies"] = counts.get("interspecies", 0) + int(np.sum(crossing & interspecies))
     return nxt, record

@@ -145,3 +145,47 @@ def test_reproduce_keeps_size_copies_champions_and_selects_survivors():
     nxt, _ = reproduce(pop, fitness, member, offspring, small, np.random.default_rng(1), record, {})
     assert nxt.conn_weight[0, 0] == pop.conn_weight[11, 0]
     assert set(nxt.conn_weight[9:, 0]) <= set(pop.conn_weight[18:20, 0])
+
+
+@pytest.mark.parametrize("mate_only_prob", [0.0, 0.5])
+def test_mate_only_prob_leaves_crossovers_of_different_parents_unmutated(mate_only_prob):
+    """Parents: genomes 0 and 2 carry the same genes (weights 1), genome 1 weights 2. A crossover child of
+    1 with 0 or 2 has weights in {1, 2} unless mutated; of the 9 equally likely ordered parent pairs 4 have
+    different genes, so a fraction mate_only_prob * 4/9 of the children stays unmutated."""
+    c = CONFIG.replace(mutate_only_prob=0.0, mate_only_prob=mate_only_prob, survival_threshold=1.0,
+                       weight_mutate_genome_prob=1.0, weight_mutate_rate=1.0, weight_replace_rate=0.0,
+                       node_add_prob=0.0, conn_add_prob=0.0, interspecies_mating_rate=0.0)
+    pop = weight_genomes([1.0, 2.0, 1.0])
+    record = InnovationRecord.from_population(pop, next_node_id=4)
+    n = 3000
+    nxt, _ = reproduce(pop, Fitness.clean(np.ones(3)), np.zeros(3, np.int64), np.array([n]), c,
+                       np.random.default_rng(0), record, {})
+    weights = nxt.conn_weight[nxt.conn_valid].reshape(n, 3)
+    unmutated = np.all((weights == 1.0) | (weights == 2.0), axis=1)
+    if mate_only_prob == 0:
+        assert not unmutated.any()
+    else:  # 5 standard deviations of a binomial rate 2/9 over 3000 children: 0.038
+        assert abs(unmutated.mean() - mate_only_prob * 4 / 9) < 0.038
+    # Unmutated children mix both parents' weights (never a copy of one genome from a same-gene pair only).
+    if mate_only_prob:
+        mixed = unmutated & np.any(weights == 1.0, axis=1) & np.any(weights == 2.0, axis=1)
+        assert mixed.sum() > 0.5 * unmutated.sum()
+
+
+@pytest.mark.parametrize("tie_genes", ["union", "smaller"])
+def test_crossover_of_equally_fit_parents_takes_both_or_the_smaller_ones_genes(tie_genes):
+    """A (6 genes) and B (5 genes, 2 of them not in A), equally fit: a child of A and B holds the genes of both
+    ("union") or exactly B's ("smaller", B has fewer genes)."""
+    c = CONFIG.replace(mutate_only_prob=0.0, crossover_tie_genes=tie_genes, node_add_prob=0.0, conn_add_prob=0.0,
+                       interspecies_mating_rate=0.0)
+    pop = Population.from_genomes([A, B], node_capacity=8, conn_capacity=16)
+    record = InnovationRecord.from_population(pop, next_node_id=6)
+    nxt, _ = reproduce(pop, Fitness.clean(np.ones(2)), np.zeros(2, np.int64), np.array([400]), c,
+                       np.random.default_rng(0), record, {})
+    validate(nxt)
+    genes = {frozenset(nxt.genome(i).conn_innovation.tolist()) for i in range(nxt.size)}
+    a, b = frozenset(A.conn_innovation.tolist()), frozenset(B.conn_innovation.tolist())
+    if tie_genes == "smaller":
+        assert genes == {a, b}
+    else:
+        assert a | b in genes
