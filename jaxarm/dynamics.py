@@ -129,22 +129,37 @@ def coriolis(p, theta, omega):
     return jnp.stack(_coriolis(p, posture(theta), _split(omega)))
 
 
+def _stop_push(stiffness, damping, transition, depth, inward_speed):
+    """Outward torque magnitude (N m) of one soft stop at penetration `depth` >= 0 (rad), moving into it at
+    `inward_speed` (rad/s): K spring(depth) + C ramp(depth) inward_speed, never negative (a stop pushes, it
+    does not pull). spring is depth^2 / (2 w) up to the transition width w and depth - w / 2 beyond (C^1, slope
+    capped at 1), ramp is min(depth / w, 1): both are exactly zero inside the range of motion and their slopes
+    are capped, so the stop's stiffness and damping are bounded however deep the joint goes."""
+    spring = jnp.where(depth < transition, 0.5 * depth * depth / transition, depth - 0.5 * transition)
+    ramp = jnp.minimum(depth / transition, 1.0)
+    return jnp.maximum(stiffness * spring + damping * ramp * inward_speed, 0.0)
+
+
 def _damping_and_limits(p, theta, omega):
     torques = []
     for k in range(3):
         below = jnp.maximum(p.joint_lower_rad[k] - theta[k], 0.0)
         above = jnp.maximum(theta[k] - p.joint_upper_rad[k], 0.0)
-        stop = p.limit_stiffness_nm_per_rad2 * (below * below - above * above)
-        stop_damping = p.limit_damping_nms_per_rad2 * (below + above) * omega[k]
-        torques.append(stop - stop_damping - p.joint_damping_nms_per_rad[k] * omega[k])
+        stop = [p.stop_stiffness_nm_per_rad[k], p.stop_damping_nms_per_rad[k], p.stop_transition_rad]
+        push_up = _stop_push(*stop, below, -omega[k])
+        push_down = _stop_push(*stop, above, omega[k])
+        torques.append(push_up - push_down - p.joint_damping_nms_per_rad[k] * omega[k])
     return tuple(torques)
 
 
 def joint_damping_and_limit_torques(p, theta, omega):
-    """Non-muscle joint torques (3,), N m: viscous damping -B omega plus the soft stops (E14).
+    """Non-muscle joint torques (3,), N m: viscous damping -B omega plus the soft stops.
 
-    Stops: k_lim ((lower - theta)+^2 - (theta - upper)+^2) - d_lim ((lower - theta)+ + (theta - upper)+) omega,
-    zero inside the range of motion.
+    Past a stop by depth d (rad) a joint moving into it at speed v feels the outward torque
+    max(0, K spring(d) + C ramp(d) v), with spring(d) = d^2 / (2 w) for d < w, d - w / 2 beyond, and
+    ramp(d) = min(d / w, 1): per joint stiffness K (`p.stop_stiffness_nm_per_rad`), damping C
+    (`p.stop_damping_nms_per_rad`), transition width w (`p.stop_transition_rad`). Exactly zero inside the
+    range of motion.
     """
     theta = as_array("theta", theta, (3,), p.dtype)
     omega = as_array("omega", omega, (3,), p.dtype)

@@ -75,8 +75,9 @@ class ArmParams:
     joint_damping_nms_per_rad: jax.Array  # (3,) viscous joint damping B
     joint_lower_rad: jax.Array  # (3,) range of motion, lower end
     joint_upper_rad: jax.Array  # (3,) range of motion, upper end
-    limit_stiffness_nm_per_rad2: jax.Array  # () k_lim of the quadratic soft stops
-    limit_damping_nms_per_rad2: jax.Array  # () d_lim of the soft stops (damping grows with penetration)
+    stop_stiffness_nm_per_rad: jax.Array  # (3,) K of the soft joint stops (N m/rad), full past the transition
+    stop_damping_nms_per_rad: jax.Array  # (3,) C of the soft joint stops (N m s/rad), acting only past a limit
+    stop_transition_rad: jax.Array  # () w: depth over which the stops' stiffness and damping ramp in
     reference_posture_rad: jax.Array  # (3,) theta_ref: where the operating point is set, `rest_state` default
     physics_dt_s: jax.Array  # () default physics step
     origin_bodies: tuple = dataclasses.field(metadata=dict(static=True))  # 9 body indices 0..3
@@ -168,8 +169,17 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
         joint_damping_nms_per_rad=array([0.05, 0.05, 0.05]),  # Stanev model.py
         joint_lower_rad=array(_degrees(10.0, 5.0, 5.0)),  # arm_model.md §4: keeps moment arms away from 0, pi
         joint_upper_rad=array(_degrees(150.0, 150.0, 100.0)),
-        limit_stiffness_nm_per_rad2=array(5000.0),  # arm_model.md §3 (E14), stable at dt <= 2 ms
-        limit_damping_nms_per_rad2=array(20.0),
+        # Soft joint stops (jaxarm.dynamics.joint_damping_and_limit_torques), sized per joint to arrest the
+        # fastest joint speeds measured at a stop under constant excitations in [0, 1]^9 (about 27, 48 and
+        # 120 rad/s: the light hand whips when the elbow stops) within 5 deg, while each stop, on the smallest
+        # effective inertia of its joint I = 1 / (M^-1)_jj = (0.110, 0.0130, 0.00157) kg m^2, stays inside the
+        # stability bound of the 1 ms semi-implicit Euler step for a damped oscillator, (omega_n dt)^2 +
+        # 2 (C / I) dt < 4: omega_n dt = sqrt(K / I) dt = (0.30, 0.55, 0.70), (C / I) dt = (0.64, 1.38, 1.15).
+        stop_stiffness_nm_per_rad=array([10000.0, 4000.0, 770.0]),
+        stop_damping_nms_per_rad=array([70.0, 18.0, 1.8]),
+        # Wide enough that the quadratic onset spreads a stop's first contact over a few 1 ms steps, narrow
+        # enough that the full stiffness and damping act well before the 5 deg the stops may be passed by.
+        stop_transition_rad=array(math.radians(1.5)),
         reference_posture_rad=array(_degrees(80.0, 80.0, 50.0)),  # mid posture of arm_model.md §4
         physics_dt_s=array(dt_s),
         origin_bodies=tuple(o[0] for o in origins),

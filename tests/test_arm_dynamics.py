@@ -147,17 +147,82 @@ def test_free_undamped_arm_conserves_kinetic_energy(p64):
     assert np.abs(np.asarray(state.theta - jnp.array([0.3, 1.2, 0.7]))).max() > 0.5  # it really moved
 
 
+def stop_torque_reference(p, theta, omega):
+    """Plain-Python soft stops, joint by joint: past a limit by d, moving into it at v, the outward push is
+    max(0, K spring(d) + C ramp(d) v) with spring C^1 (d^2 / 2w, then d - w / 2) and ramp = min(d / w, 1)."""
+    width = float(p.stop_transition_rad)
+    torques = []
+    for k in range(3):
+        lower, upper = float(p.joint_lower_rad[k]), float(p.joint_upper_rad[k])
+        stiffness, damping = float(p.stop_stiffness_nm_per_rad[k]), float(p.stop_damping_nms_per_rad[k])
+        torque = 0.0
+        for depth, outward in ((lower - float(theta[k]), 1.0), (float(theta[k]) - upper, -1.0)):
+            if depth > 0:
+                spring = depth * depth / (2 * width) if depth < width else depth - width / 2
+                inward_speed = -outward * float(omega[k])
+                push = stiffness * spring + damping * min(depth / width, 1.0) * inward_speed
+                torque += outward * max(push, 0.0)
+        torques.append(torque - float(p.joint_damping_nms_per_rad[k]) * float(omega[k]))
+    return np.array(torques)
+
+
 def test_joint_torques_are_muscle_torques_plus_damping_and_stops(p64):
-    # shoulder 5 deg below its lower stop, elbow 5 deg above its upper stop
+    # shoulder 5 deg below its lower stop, elbow 5 deg above its upper stop, wrist inside
     theta, omega = jnp.radians(jnp.array([5.0, 155.0, 60.0])), jnp.array([1.0, -2.0, 0.5])
     state = ja.ArmState(theta, omega, jnp.linspace(0.0, 1.0, 9))
     muscle = ja.moment_arms(p64, theta).T @ ja.muscle_forces(p64, state)
     other = ja.joint_damping_and_limit_torques(p64, theta, omega)
     np.testing.assert_allclose(ja.joint_torques(p64, state), muscle + other, rtol=1e-13)
-    k, d = 5000.0, 20.0
-    past = np.radians([5.0, 5.0, 0.0])  # 5 deg below the shoulder's lower end, 5 deg above the elbow's upper end
-    expected = np.array([k * past[0] ** 2 - d * past[0] * 1.0, -k * past[1] ** 2 - d * past[1] * -2.0, 0.0])
-    np.testing.assert_allclose(other, expected - 0.05 * np.asarray(omega), rtol=1e-12)
+    np.testing.assert_allclose(other, stop_torque_reference(p64, theta, omega), rtol=1e-12)
+    assert float(other[0]) > 100.0 and float(other[1]) < -100.0  # both push back into the range
+
+
+def test_soft_stops_are_zero_inside_the_range_continuous_and_never_pull(p64):
+    lower, upper = np.asarray(p64.joint_lower_rad), np.asarray(p64.joint_upper_rad)
+    width = float(p64.stop_transition_rad)
+    torques = jax.jit(jax.vmap(lambda t, w: ja.joint_damping_and_limit_torques(p64, t, w)))
+    rng = np.random.default_rng(0)
+    omegas = rng.uniform(-30.0, 30.0, (200, 3))
+    # inside the range, the limits included: only the joint damping, exactly
+    inside = lower + rng.uniform(size=(200, 3)) * (upper - lower)
+    inside[:3] = lower, upper, np.where([True, False, True], lower, upper)
+    np.testing.assert_array_equal(torques(jnp.asarray(inside), jnp.asarray(omegas)),
+                                  -np.asarray(p64.joint_damping_nms_per_rad) * omegas)
+    # past the stops, against the plain-Python reference, on both sides of the transition width
+    depths = rng.uniform(0.0, 4.0 * width, (200, 3))
+    past = np.where(rng.uniform(size=(200, 3)) < 0.5, lower - depths, upper + depths)
+    got = np.asarray(torques(jnp.asarray(past), jnp.asarray(omegas)))
+    expected = np.stack([stop_torque_reference(p64, t, w) for t, w in zip(past, omegas)])
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+    # a stop pushes back into the range or not at all, even while the joint leaves it fast
+    stop_part = got + np.asarray(p64.joint_damping_nms_per_rad) * omegas
+    assert np.all(np.where(past < lower, stop_part >= 0.0, stop_part <= 0.0))
+    assert np.any(np.abs(stop_part) == 0.0) and np.abs(stop_part).max() > 100.0
+    # the spring is C^1: its torque and slope are continuous at the limit and at the transition width
+    def at_rest(depth):  # the shoulder's lower stop
+        return ja.joint_damping_and_limit_torques(p64, lower - jnp.array([depth, 0.0, 0.0]), jnp.zeros(3))[0]
+
+    slope = lambda depth: float(jax.grad(at_rest)(depth))  # noqa: E731
+    stiffness = float(p64.stop_stiffness_nm_per_rad[0])
+    assert float(at_rest(1e-9)) == pytest.approx(0.0, abs=1e-9) and slope(1e-9) == pytest.approx(0.0, abs=1e-3)
+    assert slope(width * (1 - 1e-9)) == pytest.approx(stiffness, rel=1e-6)
+    assert slope(width * (1 + 1e-9)) == pytest.approx(stiffness, rel=1e-12)
+
+
+def test_each_stop_is_inside_the_stability_bound_of_the_1_ms_step(p64):
+    """A stop on the smallest effective inertia of its joint, I = 1 / (M^-1)_jj over the range of motion, is a
+    damped oscillator x'' = -(K / I) x - (C / I) x'; semi-implicit Euler is stable for it iff
+    (omega_n dt)^2 + 2 (C / I) dt < 4 (trace and determinant of its 2 x 2 step map)."""
+    mass = np.asarray(jax.jit(jax.vmap(lambda t: ja.mass_matrix(p64, t)))(rom_grid(p64, 9)))
+    inertia = (1.0 / np.diagonal(np.linalg.inv(mass), axis1=1, axis2=2)).min(axis=0)
+    np.testing.assert_allclose(inertia, [0.110, 0.0130, 0.00157], rtol=0.01)  # as documented in params
+    dt = float(p64.physics_dt_s)
+    natural = np.sqrt(np.asarray(p64.stop_stiffness_nm_per_rad) / inertia) * dt
+    decay = np.asarray(p64.stop_damping_nms_per_rad) / inertia * dt
+    for n, d in zip(natural, decay):  # the bound, checked on the step map itself
+        step_map = np.array([[1 - n * n, dt * (1 - d)], [-n * n / dt, 1 - d]])
+        assert np.abs(np.linalg.eigvals(step_map)).max() < 1.0
+    assert np.all(natural ** 2 + 2 * decay < 3.2)  # at least 20 % inside the bound
 
 
 def test_joint_acceleration_solves_the_equations_of_motion(p64):
@@ -301,16 +366,76 @@ def assert_finite_and_inside(p, tracks, overshoot_deg=15.0):
     assert np.all((np.asarray(tracks.activation) >= 0) & (np.asarray(tracks.activation) <= 1))
 
 
-FUZZ_BATCH = 8  # arms per call of final_states in both tests below, so it compiles once
+FUZZ_BATCH = 8  # arms per call of final_states in the fuzz test, so it compiles once
+HELD_SECONDS = 2.0
 
 
-def test_every_corner_of_the_excitation_cube_stays_finite_and_inside_the_stops():
+@jax.jit
+def stop_excursions(p, thetas, excitations):
+    """From rest at each posture (N, 3) with each excitation (N, 9) held for 2 s: the deepest penetration of
+    each joint past either of its stops (N, 3) in rad, checked after every physics step (an impact lasts a few
+    steps, shorter than a control step), the largest joint speed (N,) in rad/s, and whether every state stayed
+    finite (N,)."""
+    lower, upper = p.joint_lower_rad, p.joint_upper_rad
+    steps = round(HELD_SECONDS / {"semi_implicit_euler": 1e-3, "rk4": 2e-3}[p.integrator])
+
+    def one(theta, excitation):
+        def physics_step(carry, _):
+            state, depth, speed, finite = carry
+            state = ja.step(p, state, excitation)
+            depth = jnp.maximum(depth, jnp.maximum(lower - state.theta, state.theta - upper))
+            finite = finite & jnp.all(jnp.isfinite(state.theta)) & jnp.all(jnp.isfinite(state.omega))
+            return (state, depth, jnp.maximum(speed, jnp.max(jnp.abs(state.omega))), finite), None
+
+        start = (ja.rest_state(p, theta), jnp.zeros(3, p.dtype), jnp.zeros((), p.dtype), jnp.array(True))
+        return jax.lax.scan(physics_step, start, None, length=steps)[0][1:]
+
+    return jax.vmap(one)(thetas, excitations)
+
+
+def stop_cases(p, n_random):
+    """Every corner of the excitation cube from every corner of the range of motion (4,096 arms), then
+    n_random uniform postures with uniform excitations and n_random with half the excitations all-or-nothing."""
+    lower, upper = np.asarray(p.joint_lower_rad, np.float64), np.asarray(p.joint_upper_rad, np.float64)
+    rom_corners = np.array(list(itertools.product(*zip(lower, upper))))
+    cube = np.array(list(itertools.product([0.0, 1.0], repeat=9)))
+    rng = np.random.default_rng(13)
+    postures = lower + rng.uniform(size=(2 * n_random, 3)) * (upper - lower)
+    excitations = rng.uniform(size=(2 * n_random, 9))
+    binary = rng.uniform(size=(n_random, 9)) < 0.5
+    excitations[n_random:][binary] = np.round(rng.uniform(size=binary.sum()))
+    thetas = np.concatenate([np.repeat(rom_corners, len(cube), axis=0), postures])
+    return (jnp.asarray(thetas, p.dtype),
+            jnp.asarray(np.concatenate([np.tile(cube, (len(rom_corners), 1)), excitations]), p.dtype))
+
+
+# Largest excursion past a stop (deg) allowed per joint. The wrist's is wider: the hand, whipped when the
+# elbow stops, reaches its stops at up to ~120 rad/s, i.e. ~7 deg per 1 ms step, and a stop that is zero inside
+# the range cannot act before the first step past it.
+STOP_EXCURSION_BOUNDS_DEG = (5.0, 5.0, 7.0)
+
+
+def test_no_joint_passes_a_stop_by_more_than_its_bound_under_any_held_excitation():
+    """Constant excitations in [0, 1]^9 drive the arm at up to ~27 (shoulder), ~50 (elbow) and ~120 rad/s
+    (wrist) into its stops; shoulder and elbow go at most 5 deg past a limit, the wrist 7 deg. One jitted vmap
+    over 4,608 arms in float32 at the default 1 ms semi-implicit Euler step."""
     p32 = ja.default_params(jnp.float32)
-    corners = jnp.asarray(list(itertools.product([0.0, 1.0], repeat=9)), jnp.float32)  # all 512
-    starts = rom_grid(p32, 2).astype(jnp.float32)  # the 8 corners of the range of motion
-    for chunk in range(0, 512, FUZZ_BATCH):  # each excitation from one ROM corner, each ROM corner 64 times
-        tracks = final_states(p32, starts, jnp.zeros((FUZZ_BATCH, 3), jnp.float32), corners[chunk:chunk + 8])
-        assert_finite_and_inside(p32, tracks)
+    depth, speed, finite = (np.asarray(x) for x in stop_excursions(p32, *stop_cases(p32, 256)))
+    assert finite.all() and speed.max() < 400.0
+    assert np.all(np.degrees(depth.max(axis=0)) < STOP_EXCURSION_BOUNDS_DEG)
+    assert np.degrees(depth.max(axis=0)).min() > 0.5  # every joint really hits its stops
+
+
+def test_stops_hold_in_float64_and_stay_stable_with_rk4_at_2_ms(float64_enabled):
+    """Every 9th of the 4,096 cube-corner cases (456 arms): float64 at 1 ms within the same bounds; RK4 at 2 ms
+    finite and bounded (a 2 ms step moves the whipped wrist ~14 deg, so RK4's excursions are checked against
+    the fuzz test's 15 deg)."""
+    rk4 = ja.default_params(jnp.float32, integrator="rk4")
+    for p, bounds_deg in ((ja.default_params(jnp.float64), STOP_EXCURSION_BOUNDS_DEG), (rk4, (15.0,) * 3)):
+        thetas, excitations = stop_cases(p, 0)
+        depth, speed, finite = (np.asarray(x) for x in stop_excursions(p, thetas[::9], excitations[::9]))
+        assert finite.all() and speed.max() < 400.0
+        assert np.all(np.degrees(depth.max(axis=0)) < bounds_deg)
 
 
 case = st.tuples(st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3),
