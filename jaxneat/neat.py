@@ -121,8 +121,11 @@ class NEAT:
         return compile_networks(state.population, activations=self.activations,
                                 depth_capacity=self.depth_capacity)
 
-    def networks_grown(self, state: NEATState, nets: Networks) -> bool:
-        """Whether ``nets`` (of ``state``) outgrew the list sizes reserved for its capacities."""
+    def networks_grown(self, state: NEATState, nets: Networks | RecurrentNetworks) -> bool:
+        """Whether ``nets`` (of ``state``) outgrew the list sizes reserved for its capacities (recurrent networks
+        have no lists: their shapes are the capacities)."""
+        if isinstance(nets, RecurrentNetworks):
+            return False
         return nets.sizes != reserved_sizes(state.population, self.depth_capacity)
 
     def generation_key(self, state: NEATState):

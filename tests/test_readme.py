@@ -1,5 +1,6 @@
-"""The README as a new user meets it: the Quickstart agrees with .ci/run, and every fenced python block runs as
-written, on its own, in a fresh Python process, and prints what it promises."""
+"""The README and docs/ as a new user meets them: the Quickstart agrees with .ci/run, and every fenced python
+block of README.md and docs/*.md runs as written, on its own, in a fresh Python process, and prints what it
+promises."""
 
 import os
 import pathlib
@@ -32,9 +33,9 @@ def test_ci_runs_the_readme_test_command():
     assert test_command in ci_lines
 
 
-def python_blocks():
-    """Every fenced python block of the README, in order (indented ones too)."""
-    text = (ROOT / "README.md").read_text()
+def python_blocks(name: str) -> list[str]:
+    """Every fenced python block of the file ``name`` (relative to the repo root), in order (indented ones too)."""
+    text = (ROOT / name).read_text()
     return [textwrap.dedent(b) for b in re.findall(r"^[ \t]*```python\n(.*?)\n[ \t]*```", text, flags=re.S | re.M)]
 
 
@@ -72,6 +73,13 @@ def check_environment_run(out):
     assert 0 < float(match.group(1)) <= 20 and match.group(2) == "10"
 
 
+def check_recurrent_run(out):
+    match = re.search(r"best fitness ([\d.]+) after (\d+) generations", out)
+    assert match, out
+    # Constant outputs score at most about 0.5 (half the previous inputs are 1); memory is needed beyond it.
+    assert 0.5 < float(match.group(1)) <= 1 and match.group(2) == "30"
+
+
 def check_neat_batch(out):
     runs = re.findall(r"pop (\d+) seed (\d+): best fitness ([\d.]+), (\d+) generations", out)
     assert [(size, seed) for size, seed, _, _ in runs] == [("20", "0"), ("20", "1"), ("50", "0"), ("50", "1")]
@@ -86,34 +94,38 @@ def check_refinement(out):
     assert int(match.group(2)) >= 1  # Adam on the MSE improves some species' best genome within 50 steps
 
 
-# One entry per python block of the README, in order: (what it is, check of its stdout, code run after it in
-# the same process to check its variables).
+# One entry per python block of each documentation file, in order: (file, what it is, check of its stdout,
+# code run after it in the same process to check its variables).
 BLOCKS = [
-    ("jaxarm: batched simulation and static optimisation", check_arm_example,
+    ("README.md", "jaxarm: batched simulation and static optimisation", check_arm_example,
      "assert tracks.theta.shape == (64, 10, 3) and hands.shape == (64, 10, 2)\n"
      "assert activations.shape == (64, 9)\n"
      "assert 0 <= float(activations.min()) and float(activations.max()) <= 1\n"),
-    ("jaxneat: XOR with NEAT.run", check_xor_run, ""),
-    ("jaxneat: drive it yourself, one genome", check_drive_it_yourself, ""),
-    ("jaxneat: a population in an environment", check_environment_run, ""),
-    ("table1: NEATBatch", check_neat_batch, ""),
-    ("claims: gradient refinement", check_refinement, ""),
+    ("README.md", "jaxneat: XOR with NEAT.run", check_xor_run, ""),
+    ("docs/jaxneat.md", "jaxneat: drive it yourself, one genome", check_drive_it_yourself, ""),
+    ("docs/jaxneat.md", "jaxneat: a population in an environment", check_environment_run, ""),
+    ("docs/jaxneat.md", "jaxneat: recurrent networks with memory", check_recurrent_run, ""),
+    ("docs/jaxneat.md", "NEATBatch", check_neat_batch, ""),
+    ("docs/jaxneat.md", "gradient refinement", check_refinement, ""),
 ]
+DOCUMENTS = ["README.md", *sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md"))]
 
 
 def test_every_python_block_has_a_check():
-    assert len(python_blocks()) == len(BLOCKS)
+    for name in DOCUMENTS:
+        assert len(python_blocks(name)) == sum(file == name for file, _, _, _ in BLOCKS), name
 
 
-@pytest.mark.parametrize("index", range(len(BLOCKS)), ids=[name for name, _, _ in BLOCKS])
+@pytest.mark.parametrize("index", range(len(BLOCKS)), ids=[what for _, what, _, _ in BLOCKS])
 def test_python_block_runs_on_its_own(index, tmp_path):
-    name, check, after = BLOCKS[index]
+    name, what, check, after = BLOCKS[index]
+    position = sum(file == name for file, _, _, _ in BLOCKS[:index])
     script = tmp_path / "block.py"
-    script.write_text(python_blocks()[index] + "\n\n" + after)
+    script.write_text(python_blocks(name)[position] + "\n\n" + after)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     # A fresh interpreter in an empty folder: the block gets nothing this test process has imported or defined.
     # The timeout only stops a hung block; it is far above the blocks' run time on a loaded machine.
     done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
                           timeout=900)
-    assert done.returncode == 0, f"README block '{name}' failed:\n{done.stderr[-3000:]}"
+    assert done.returncode == 0, f"{name} block '{what}' failed:\n{done.stderr[-3000:]}"
     check(done.stdout)

@@ -1,4 +1,4 @@
-"""The README's jaxarm section: the API it lists exists (its example block runs in tests/test_readme.py)."""
+"""docs/jaxarm.md: the API it lists exists (the README's jaxarm example runs in tests/test_readme.py)."""
 
 import pathlib
 import re
@@ -8,13 +8,12 @@ import jaxarm
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
-def jaxarm_section():
-    text = (ROOT / "README.md").read_text()
-    return text.split("<!-- section: jaxarm -->", 1)[1].split("<!-- end section: jaxarm -->", 1)[0]
+def jaxarm_doc():
+    return (ROOT / "docs" / "jaxarm.md").read_text()
 
 
 def test_every_function_in_the_api_table_exists():
-    table = jaxarm_section().split("| group |", 1)[1].split("\n\n", 1)[0]
+    table = jaxarm_doc().split("| group |", 1)[1].split("\n\n", 1)[0]
     names = set(re.findall(r"`([a-z_]+)\(", table)) | set(re.findall(r"`([A-Z][A-Za-z_]+)", table))
     assert len(names) > 30
     for name in names:
