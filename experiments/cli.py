@@ -102,12 +102,15 @@ def add_list(subparsers):
 
 
 def read_targets(path) -> list[tuple[float, float]]:
-    """Targets (x, y) in m from a CSV file with the header `x,y`, one target per row."""
+    """Targets (x, y) in m from a CSV file with the header `x,y`, one target per row (UTF-8, with or without
+    the byte-order mark that spreadsheet programs write)."""
     path = pathlib.Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except OSError as error:
         raise UsageError(f"--targets {path}: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise UsageError(f"--targets {path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
     if not lines or [c.strip().lower() for c in lines[0].split(",")] != ["x", "y"]:
         raise UsageError(f"{path} line 1: expected the header x,y, got {lines[0] if lines else ''!r}")
     targets = []

@@ -178,6 +178,17 @@ def test_reach_rejects_a_bad_csv_naming_the_line(smoke, tmp_path, content, messa
     assert status == 2 and message in err and str(csv) in err
 
 
+def test_a_targets_csv_with_a_byte_order_mark_reads_as_without(tmp_path):
+    text = "x,y\r\n0.1,0.2\r\n-0.3,0.4\r\n"  # as a spreadsheet program saves "CSV UTF-8"
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    (tmp_path / "plain.csv").write_bytes(text.encode())
+    assert cli.read_targets(tmp_path / "bom.csv") == cli.read_targets(tmp_path / "plain.csv") == [(0.1, 0.2),
+                                                                                                 (-0.3, 0.4)]
+    (tmp_path / "latin1.csv").write_bytes("x,y\n0,5\n# \xe9\n".encode("latin-1"))
+    with pytest.raises(cli.UsageError, match="latin1.csv: not UTF-8 text"):
+        cli.read_targets(tmp_path / "latin1.csv")
+
+
 def test_reach_errors(smoke, tmp_path):
     csv = write_csv(tmp_path / "t.csv", [(0.0, 0.4)])
     status, _, err = run_cli("reach", smoke[0], "--targets", csv, "--steps", 2)
