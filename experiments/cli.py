@@ -136,8 +136,9 @@ def reach(args):
     from experiments import runner
 
     targets = read_targets(args.targets)
-    result = runner.reach_targets(args.run_dir, targets, args.steps, args.controller)
     out = pathlib.Path(args.out) if args.out else pathlib.Path(args.targets).with_suffix(".reach.json")
+    runner.check_writable(out, "--out" if args.out else "output (next to --targets; pass --out)")
+    result = runner.reach_targets(args.run_dir, targets, args.steps, args.controller)
     runner.write_json(out, result)
     s = result["summary"]
     print(f"{args.controller}: held {100 * s['success_rate']:.1f} % of {s['n']}, median {1e3 * s['median_error_m']:.2f} "

@@ -35,6 +35,7 @@ import io
 import json
 import math
 import pathlib
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -81,8 +82,45 @@ def write_json(path, value) -> None:
 
 
 def read_json(path):
-    with open(path) as f:
-        return json.load(f)
+    """The JSON value of a run-folder file; a RunError naming the file if it is not valid JSON (truncated)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except ValueError as error:  # json.JSONDecodeError and UnicodeDecodeError
+        raise RunError(f"{path}: not valid JSON ({error}); the file is damaged or not a run's") from None
+
+
+def load_metrics(folder) -> dict:
+    """metrics.json of a run folder, checked to be one (a RunError says why not)."""
+    path = pathlib.Path(folder) / METRICS
+    if not path.is_file():
+        raise RunError(f"{folder}: no {METRICS} (not a run folder)")
+    metrics = read_json(path)
+    if not isinstance(metrics, dict) or metrics.get("format") != FORMAT:
+        raise RunError(f"{path}: not the metrics of a run (no \"format\": \"{FORMAT}\")")
+    return metrics
+
+
+def _file_above(path: pathlib.Path) -> pathlib.Path | None:
+    """The nearest existing folder above `path` if it is a file instead (so nothing can be created below it)."""
+    existing = next(parent for parent in path.absolute().parents if parent.exists())
+    return None if existing.is_dir() else existing
+
+
+def check_writable(path, what: str) -> None:
+    """A RunError naming `what` and `path` unless a file can be written at `path` (its folder is created if
+    missing): for checking an output before the work that produces it."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise RunError(f"{what} {path}: is a folder, not a file")
+    if (blocking := _file_above(path)) is not None:
+        raise RunError(f"{what} {path}: {blocking} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"):
+            pass
+    except OSError as error:
+        raise RunError(f"{what} {path}: cannot write there ({error.strerror})") from None
 
 
 class RunFolder:
@@ -91,7 +129,7 @@ class RunFolder:
     def __init__(self, path, echo: Callable[[str], None] = print):
         self.path = pathlib.Path(path)
         self.echo = echo
-        self.metrics = read_json(self.path / METRICS) if (self.path / METRICS).exists() else None
+        self.metrics = load_metrics(self.path) if (self.path / METRICS).exists() else None
 
     def file(self, *parts) -> pathlib.Path:
         path = self.path.joinpath(*parts)
@@ -147,17 +185,24 @@ def prepare(folder, config, *, config_name: str, source: str, source_text: str, 
             raise RunError(f"--resume: the config differs from the one {folder} was run with, at: "
                              f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")
         return folder
+    if folder.exists() and not folder.is_dir():
+        raise RunError(f"{folder}: is a file, not a run folder")
+    if (blocking := _file_above(folder)) is not None:
+        raise RunError(f"{folder}: cannot create the run folder there ({blocking} is a file, not a folder)")
     if folder.exists() and any(folder.iterdir()):
         raise RunError(f"{folder} exists and is not empty: pass --resume to continue that run, or --out "
                               "for another folder")
-    folder.mkdir(parents=True, exist_ok=True)
-    write_atomically(folder / CONFIG_FILE, source_text.encode())
-    write_json(folder / CONFIG_AS_RUN, as_run)
-    write_json(folder / METRICS, {
-        "format": FORMAT, "version": VERSION, "experiment": config.experiment, "config_name": config_name,
-        "description": config.description, "source": source, "overrides": list(assignments), "seed": config.seed,
-        "complete": False, "stages": {}, "wall_s": 0.0,
-    })
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_atomically(folder / CONFIG_FILE, source_text.encode())
+        write_json(folder / CONFIG_AS_RUN, as_run)
+        write_json(folder / METRICS, {
+            "format": FORMAT, "version": VERSION, "experiment": config.experiment, "config_name": config_name,
+            "description": config.description, "source": source, "overrides": list(assignments),
+            "seed": config.seed, "complete": False, "stages": {}, "wall_s": 0.0,
+        })
+    except OSError as error:  # an unwritable place, or a path below a regular file
+        raise RunError(f"{folder}: cannot create the run folder there ({error.strerror})") from None
     return folder
 
 
@@ -647,9 +692,7 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
 def summary(folder) -> str:
     """A short human summary of a run folder (finished or not)."""
     folder = pathlib.Path(folder)
-    if not (folder / METRICS).exists():
-        raise RunError(f"{folder}: no {METRICS} (not a run folder)")
-    m = read_json(folder / METRICS)
+    m = load_metrics(folder)
     lines = [f"run {m['config_name']} ({m['experiment']}, seed {m['seed']}) in {folder}: "
              f"{'complete' if m['complete'] else 'not complete'}, {m['wall_s']:.1f} s of stages"]
     if m.get("description"):

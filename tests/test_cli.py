@@ -5,8 +5,11 @@ import contextlib
 import io
 import dataclasses
 import json
+import os
 import pathlib
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -16,6 +19,7 @@ from experiments import config as schema
 from experiments.datasets import Dataset
 
 PNG = b"\x89PNG\r\n\x1a\n"
+ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 def run_cli(*argv):
@@ -24,6 +28,19 @@ def run_cli(*argv):
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         status = cli.main([str(a) for a in argv])
     return status, out.getvalue(), err.getvalue()
+
+
+def start_process(*argv, cwd):
+    """`python -m experiments ARGV` started in a subprocess that imports this checkout (stdout, stderr: text
+    pipes, unbuffered so that progress lines arrive as they are printed)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "experiments", *map(str, argv)], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def finish(process) -> tuple[int, str, str]:
+    out, err = process.communicate(timeout=600)
+    return process.returncode, out, err
 
 
 @pytest.fixture(scope="module")
@@ -264,3 +281,39 @@ def test_default_run_folders(tmp_path, monkeypatch):
     (tmp_path / "runs" / "quick-seed3" / "metrics.json").write_text("{}")
     assert cli.default_folder("quick", 3, resume=False) == tmp_path / "runs" / "quick-seed3-2"
     assert cli.default_folder("quick", 3, resume=True) == tmp_path / "runs" / "quick-seed3"
+
+
+def test_file_system_errors_are_one_line_with_status_2_before_any_work(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    (tmp_path / "t.csv").write_text("x,y\n0.1,0.3\n")
+    truncated = tmp_path / "truncated"
+    truncated.mkdir()
+    (truncated / "metrics.json").write_text('{"format": "experiments-metrics", "version": 1, "stag')
+    cases = [  # /sys and a path below a regular file refuse writes even to root (the tests may run as root)
+        (["run", "smoke", "--out", "/sys/newrun"], "/sys/newrun: cannot create the run folder there"),
+        (["run", "smoke", "--out", a_file / "run"], f"cannot create the run folder there ({a_file} is a file"),
+        # RUN_DIR is no run folder either: the --out error comes first, so it is checked before the simulation
+        (["reach", tmp_path, "--targets", "t.csv", "--out", "/sys/t.json"], "--out /sys/t.json: cannot write there"),
+        (["show", truncated], f"{truncated / 'metrics.json'}: not valid JSON"),
+    ]
+    processes = [start_process(*argv, cwd=tmp_path) for argv, _ in cases]  # side by side: each is mostly start-up
+    for (argv, message), process in zip(cases, processes):
+        status, out, err = finish(process)
+        assert (status, out) == (2, ""), (argv, err)
+        assert err.count("\n") == 1 and err.startswith(f"python -m experiments {argv[0]}: error: ") and message in err, \
+            (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "t.csv", "truncated"]  # nothing written
+    # the other ways a path can be unusable (in process: the same code after the start-up)
+    for argv, message in [
+        (["run", "smoke", "--out", a_file], f"{a_file}: is a file, not a run folder"),
+        (["reach", tmp_path, "--targets", tmp_path / "t.csv", "--out", a_file / "t.json"],
+         f"--out {a_file / 't.json'}: {a_file} is a file, not a folder"),
+        (["reach", tmp_path, "--targets", tmp_path / "t.csv", "--out", tmp_path], f"--out {tmp_path}: is a folder"),
+        (["show", a_file], f"{a_file}: no metrics.json (not a run folder)"),
+    ]:
+        (truncated / "metrics.json").write_text("[1]")
+        status, out, err = run_cli(*argv)
+        assert (status, out) == (2, "") and err.count("\n") == 1 and message in err, (argv, err)
+    status, _, err = run_cli("show", truncated)
+    assert status == 2 and 'not the metrics of a run (no "format": "experiments-metrics")' in err
