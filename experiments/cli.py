@@ -60,9 +60,16 @@ def run(args):
 
     path, name = find_config(args.config)
     text = path.read_text()
-    config = schema.resolve(text, str(path), seed=args.seed, assignments=args.set)
-    folder = pathlib.Path(args.out) if args.out else default_folder(name, config.seed, args.resume)
     assignments = ([f"seed={args.seed}"] if args.seed is not None else []) + list(args.set)
+    config = schema.resolve(text, str(path), assignments=assignments)
+    folder = pathlib.Path(args.out) if args.out else default_folder(name, config.seed, args.resume)
+    if args.resume:  # the run's own --seed / --set first; those given now may repeat or change them
+        recorded = runner.recorded_overrides(folder)
+        try:
+            config = schema.resolve(text, str(path), assignments=recorded + assignments)
+        except ConfigError as error:
+            raise UsageError(f"--resume: the overrides {folder} was run with ({' '.join(recorded)}) do not apply "
+                             f"to {path}: {error}") from None
     runner.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
                    resume=args.resume)
     runner.run(folder)
@@ -79,7 +86,7 @@ def add_run(subparsers):
                         help="override a config key, e.g. --set controllers.position_angle.stages.0.generations=5 "
                              "(value: a TOML literal); repeatable")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out (default: the last "
-                        "runs/CONFIG-seedN) where it stopped")
+                        "runs/CONFIG-seedN) where it stopped, with the --seed / --set it was started with")
     parser.set_defaults(run=run)
 
 

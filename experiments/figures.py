@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 
 import jaxarm
 from jaxneat.genome_io import write_atomically
+from jaxneat.report import counted
 
 _BLOCK_SYMBOLS = {
     "theta": "θ", "omega": "ω", "activation": "a", "previous_excitation": "e'", "fiber_length": "l",
@@ -144,8 +145,8 @@ def network(genome, features, path, name: str) -> pathlib.Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     fitness = "" if genome.fitness is None else f"fitness {genome.fitness:.4f}, "
-    draw(genome, buffer, title=f"{name}: {fitness}{genome.num_hidden} hidden nodes, {genome.num_enabled} enabled "
-                               "connections (dashed: disabled; red +, blue -)", node_names=node_names(features))
+    draw(genome, buffer, title=f"{name}: {fitness}{counted(genome.num_hidden, 'hidden node')}, "
+                               f"{counted(genome.num_enabled, 'enabled connection')} (dashed: disabled; red +, blue -)", node_names=node_names(features))
     write_atomically(path, buffer.getvalue())
     return path
 

@@ -43,6 +43,7 @@ import numpy as np
 
 from experiments import config as config_schema
 from jaxneat.genome_io import write_atomically
+from jaxneat.report import counted
 
 FORMAT = "experiments-metrics"
 VERSION = 1
@@ -170,10 +171,21 @@ def config_as_run(folder) -> object:
     return config_schema.parse(read_json(pathlib.Path(folder) / CONFIG_AS_RUN))
 
 
+def recorded_overrides(folder) -> list[str]:
+    """The --seed / --set assignments ("dotted.key=value") a run folder was started with."""
+    if not (pathlib.Path(folder) / METRICS).exists():
+        raise RunError(f"--resume: {folder} holds no run (no {METRICS})")
+    overrides = load_metrics(folder).get("overrides")
+    if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
+        raise RunError(f"{pathlib.Path(folder) / METRICS}: overrides: expected a list of strings, got {overrides!r}")
+    return overrides
+
+
 def prepare(folder, config, *, config_name: str, source: str, source_text: str, assignments=(),
             resume: bool = False) -> pathlib.Path:
-    """Create a new run folder (config.toml, config.json, metrics.json), or check that `folder` holds a run
-    of the same config to resume. Returns its path."""
+    """Create a new run folder (config.toml, config.json, metrics.json, which records `assignments`, the
+    --seed / --set overrides), or check that `folder` holds a run of the same config to resume. Returns its
+    path."""
     folder = pathlib.Path(folder)
     as_run = config_schema.to_dict(config)
     if resume:
@@ -697,12 +709,13 @@ def summary(folder) -> str:
              f"{'complete' if m['complete'] else 'not complete'}, {m['wall_s']:.1f} s of stages"]
     if m.get("description"):
         lines.append(f"  {m['description']}")
+    lines.append(f"config: {m['source']}, overrides: {', '.join(m['overrides']) or 'none'}")
     lines.append("stages done: " + ", ".join(f"{k} ({v['wall_s']:.1f} s)" for k, v in m["stages"].items()))
     for name, c in m.get("controllers", {}).items():
-        lines.append(f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {c['generations']} generations "
-                     f"of {c['pop_size']}, {c['hidden_nodes']} hidden nodes, {c['enabled_connections']} enabled "
-                     f"connections, {c['train_wall_s']:.1f} s (evaluation {c['eval_s']:.1f} s, reproduction "
-                     f"{c['reproduction_s']:.1f} s)")
+        lines.append(f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {counted(c['generations'], 'generation')} "
+                     f"of {c['pop_size']}, {counted(c['hidden_nodes'], 'hidden node')}, "
+                     f"{counted(c['enabled_connections'], 'enabled connection')}, {c['train_wall_s']:.1f} s (evaluation "
+                     f"{c['eval_s']:.1f} s, reproduction {c['reproduction_s']:.1f} s)")
     if m.get("reach"):
         e = m["evaluation"]
         lines.append(f"reach: {e['n_targets']} held-out targets x {e['n_starts']} start posture(s), {e['steps']} steps")

@@ -22,6 +22,11 @@ class Reporter:
         pass
 
 
+def counted(n: int, noun: str) -> str:
+    """"1 hidden node", "2 hidden nodes": `n` and the noun, plural unless n is 1."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def format_info(info: dict) -> str:
     """One line summarising a generation's ``info``."""
     parts = [
@@ -65,8 +70,8 @@ class StdOutReporter(Reporter):
 
     def end(self, neat, result) -> None:
         if result.best is not None:
-            self._print(f"best genome: fitness {result.best.fitness:.6g}, {result.best.num_hidden} hidden "
-                        f"nodes, {result.best.num_enabled} enabled connections "
+            self._print(f"best genome: fitness {result.best.fitness:.6g}, {counted(result.best.num_hidden, 'hidden node')}"
+                        f", {counted(result.best.num_enabled, 'enabled connection')} "
                         f"({'solved' if result.solved else 'not solved'} after {len(result.history)} "
                         "generations)")
 

@@ -43,10 +43,15 @@ def finish(process) -> tuple[int, str, str]:
     return process.returncode, out, err
 
 
+# --seed and --set as a user gives them; the override changes the config but not the results (one start posture:
+# the reference posture, whatever the seed of the random ones)
+OVERRIDES = ["seed=0", "evaluation.starts_seed=778"]
+
+
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     folder = tmp_path_factory.mktemp("runs") / "smoke"
-    status, out, err = run_cli("run", "smoke", "--out", folder)
+    status, out, err = run_cli("run", "smoke", "--out", folder, "--seed", 0, "--set", OVERRIDES[1])
     assert status == 0, err
     return folder, out, json.loads((folder / "metrics.json").read_text())
 
@@ -76,7 +81,7 @@ def test_the_run_folder_holds_config_datasets_checkpoints_genomes_and_evaluation
     folder, _, metrics = smoke
     assert (folder / "config.toml").read_text() == (cli.CONFIGS / "smoke.toml").read_text()
     config = runner.config_as_run(folder)
-    assert config == schema.resolve((cli.CONFIGS / "smoke.toml").read_text())
+    assert config == schema.resolve((cli.CONFIGS / "smoke.toml").read_text(), assignments=OVERRIDES)
     p = jaxarm.default_params()
     rebuilt = datasets.position_angle_paper(p, **dataclasses.asdict(config.datasets.position_angle))
     saved = Dataset.load(folder / "datasets" / "position_angle")
@@ -223,9 +228,12 @@ def test_show_summarises_the_run(smoke):
     status, out, _ = run_cli("show", folder)
     assert status == 0
     assert out.startswith(f"run smoke (reach, seed 0) in {folder}: complete")
+    assert f"config: {cli.CONFIGS / 'smoke.toml'}, overrides: seed=0, evaluation.starts_seed=778\n" in out
     assert "stages done: datasets.position_angle (" in out and "figures (" in out
     for name, c in m["controllers"].items():
         assert f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {c['generations']} generations" in out
+        hidden = f"{c['hidden_nodes']} hidden node{'' if c['hidden_nodes'] == 1 else 's'}, "
+        assert re.search(rf"{name}: .* of {c['pop_size']}, {hidden}\d+ enabled connections, ", out)
     assert "reach: 3 held-out targets x 1 start posture(s), 8 steps" in out
     assert re.search(r"^reference +[\d.]+ ", out, flags=re.M) and str(folder / "figures" / "reach_errors.png") in out
 
@@ -265,11 +273,28 @@ def test_run_errors_are_one_line_with_status_2(smoke, tmp_path):
 
 def test_resume_of_a_finished_run_skips_every_stage(smoke):
     folder, _, metrics = smoke
-    status, out, _ = run_cli("run", "smoke", "--out", folder, "--resume")
-    assert status == 0
+    status, out, err = run_cli("run", "smoke", "--out", folder, "--resume")  # the run's --seed / --set: recorded
+    assert status == 0, err
     for stage in metrics["stages"]:
         assert f"stage {stage}: done before, skipped" in out
     assert json.loads((folder / "metrics.json").read_text())["reach"] == metrics["reach"]
+    status, _, err = run_cli("run", "smoke", "--out", folder, "--resume", "--set", OVERRIDES[1])  # repeated: the same
+    assert status == 0, err
+    assert json.loads((folder / "metrics.json").read_text())["overrides"] == OVERRIDES
+
+
+def test_resume_refuses_another_config_naming_the_keys(smoke):
+    folder = smoke[0]
+    status, _, err = run_cli("run", "smoke", "--out", folder, "--resume", "--set", "evaluation.starts_seed=779")
+    assert status == 2 and err.strip().endswith("the config differs from the one "
+                                                f"{folder} was run with, at: evaluation.starts_seed")
+    status, _, err = run_cli("run", "quick", "--out", folder, "--resume")
+    assert status == 2 and re.search(r"was run with, at: .*controllers\.angle_activation_working\.neat\.pop_size", err)
+    status, _, err = run_cli("run", "table1", "--out", folder, "--resume")
+    assert status == 2 and err.strip() == (
+        f"python -m experiments run: error: --resume: the overrides {folder} was run with (seed=0 "
+        f"evaluation.starts_seed=778) do not apply to {cli.CONFIGS / 'table1.toml'}: --set evaluation.starts_seed: "
+        "evaluation: unknown key")
 
 
 def test_default_run_folders(tmp_path, monkeypatch):
