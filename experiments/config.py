@@ -659,16 +659,31 @@ class ReachConfig(ExperimentConfig):
                 if controller and not getattr(self.controllers, controller).enabled:
                     raise ConfigError(f"evaluation.combinations.{i}: {name!r} needs controllers.{controller}.enabled "
                                       "= true")
-        for name, controller in self.trained_controllers().items():
+        for name, controller in self.enabled_controllers().items():
             for i, stage in enumerate(controller.stages):
                 if stage.fitness == "closed_loop" and stage.position_angle == "neat" and \
                         not self.controllers.position_angle.enabled:
                     raise ConfigError(f"controllers.{name}.stages.{i}.position_angle: 'neat' needs "
                                       "controllers.position_angle.enabled = true")
 
-    def trained_controllers(self) -> dict:
+    def enabled_controllers(self) -> dict:
         """{name: controller config} of the enabled controllers, in training order."""
         return {name: c for name in CONTROLLERS if (c := getattr(self.controllers, name)).enabled}
+
+    def trained_controllers(self) -> dict:
+        """{name: controller config} of the enabled controllers that the run trains, in training order: those an
+        evaluated combination uses, and the Position-Angle net if a closed-loop stage of one of them has it in
+        the loop. The others would be trained for nothing (`skipped_controllers`)."""
+        used = {SOURCE_CONTROLLERS[part] for name in self.evaluation.combinations for part in combination_parts(name)}
+        for name in list(used):
+            stages = getattr(self.controllers, name).stages if name else ()
+            if any(s.fitness == "closed_loop" and s.position_angle == "neat" for s in stages):
+                used.add("position_angle")
+        return {name: c for name, c in self.enabled_controllers().items() if name in used}
+
+    def skipped_controllers(self) -> list[str]:
+        """The enabled controllers that no evaluated combination uses (not trained)."""
+        return [name for name in self.enabled_controllers() if name not in self.trained_controllers()]
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -641,6 +641,9 @@ def run_reach(rf: RunFolder, config, budget) -> None:
     p = arm_params(config)
     rf.metrics.setdefault("datasets", {})
     rf.metrics.setdefault("controllers", {})
+    if skipped := config.skipped_controllers():
+        rf.say(f"[train] not trained: {', '.join(skipped)} (enabled, but no combination in evaluation.combinations "
+               "uses it)")
     for name in needed_datasets(config):
         def work(name=name):
             dataset = build_dataset(name, config, p)

@@ -126,6 +126,22 @@ def test_constraints_between_keys():
         "controllers.position_angle.neat.refine_every: gradient refinement is not part of reach runs")
 
 
+def test_only_controllers_an_evaluated_combination_uses_are_trained():
+    def plan(combinations, aa_in_the_loop="neat"):
+        config = schema.resolve("[controllers.angle_activation_paper]\nenabled = true", assignments=[
+            f"evaluation.combinations={json.dumps(combinations)}",
+            f"controllers.angle_activation_working.stages.0.position_angle={aa_in_the_loop}"])
+        return list(config.trained_controllers()), config.skipped_controllers()
+
+    every = ["position_angle", "angle_activation_working", "angle_activation_paper"]
+    assert plan(["reference"]) == ([], every)
+    assert plan(["neat_pa+classical"]) == (["position_angle"], every[1:])
+    # the working Angle-Activation net is evolved with the Position-Angle net in the loop: that one is needed too
+    assert plan(["dls+neat_aa_working"]) == (every[:2], every[2:])
+    assert plan(["dls+neat_aa_working"], "dls") == (every[1:2], [every[0], every[2]])
+    assert plan(["reference", "dls+neat_aa_paper"]) == (every[2:], every[:2])
+
+
 def test_a_partial_table_keeps_the_defaults_of_its_parent():
     config = parse("[controllers.angle_activation_paper]\nenabled = true\nneat = { pop_size = 30 }")
     paper = config.controllers.angle_activation_paper
