@@ -148,8 +148,13 @@ def reach(args):
     result = runner.reach_targets(args.run_dir, targets, args.steps, args.controller)
     runner.write_json(out, result)
     s = result["summary"]
-    print(f"{args.controller}: held {100 * s['success_rate']:.1f} % of {s['n']}, median {1e3 * s['median_error_m']:.2f} "
-          f"mm, mean {1e3 * s['mean_error_m']:.2f} mm, p95 {1e3 * s['p95_error_m']:.2f} mm")
+    if s["n_unreachable"]:
+        away = ", ".join(f"({r['x']:g}, {r['y']:g})" for r in result["targets"] if not r["reachable"])
+        print(f"python -m experiments reach: warning: {s['n_unreachable']} of {len(targets)} targets are out of the "
+              f"arm's reach (no posture inside the joint limits puts the hand within "
+              f"{1e3 * result['reachable_tolerance_m']:g} mm), left out of the summary: {away} m", file=sys.stderr)
+    print(f"{args.controller}: held {100 * s['success_rate']:.1f} % of {s['n']} reachable targets, median "
+          f"{1e3 * s['median_error_m']:.2f} mm, mean {1e3 * s['mean_error_m']:.2f} mm, p95 {1e3 * s['p95_error_m']:.2f} mm")
     print(out)
     return 0
 

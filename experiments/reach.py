@@ -5,7 +5,9 @@ min_error_m (the smallest distance after any step), final_speed_mps (hand speed 
 steps_to_1cm (the first control step, counted from 1, after which the distance is below the tolerance;
 null if it never is) and success: **held**, i.e. below the tolerance (1 cm) after each of the last
 hold_steps (10) control steps, so an arm that oscillates through the target does not count.
-Summary: success_rate (fraction held), median / mean / 95th-percentile of the final error, n.
+Summary: success_rate (fraction held), median / mean / 95th-percentile of the final error, n. Targets may be
+flagged `reachable` (`reachable`: some posture inside the joint limits puts the hand within 1 mm of them);
+the summary then counts the reachable ones only (n) and the others apart (n_unreachable).
 `reach_diagnostics` adds what the issue asks to report for the paper-faithful variant (success at the last
 step only, the minimum error reached) and the hand speeds.
 
@@ -23,7 +25,11 @@ import jaxarm
 
 HOLD_STEPS = 10
 TOLERANCE_M = 0.01
+# A target is reachable if some posture inside the joint limits puts the hand this near: far below the reach
+# tolerance (1 cm), far above the error of jaxarm.distance_to_workspace (about 1e-5 m, its tests).
+REACHABLE_TOLERANCE_M = 0.001
 _sample_workspace = jax.jit(jaxarm.sample_workspace, static_argnums=(2, 3))
+_distance_to_workspace = jax.jit(jaxarm.distance_to_workspace)
 
 
 def _errors(trajectory, targets):
@@ -83,11 +89,29 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
-def reach_metrics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M) -> dict:
+def reachable(p, targets, tolerance_m=REACHABLE_TOLERANCE_M) -> np.ndarray:
+    """(n,) bool: whether some posture inside the joint limits of arm `p` puts the hand within `tolerance_m` of
+    each target (n, 2) m (`jaxarm.distance_to_workspace`)."""
+    distance, _ = _distance_to_workspace(p, jnp.asarray(targets, p.dtype).reshape(-1, 2))
+    return np.asarray(distance) <= tolerance_m
+
+
+def reach_metrics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M, reachable=None) -> dict:
     """{"targets": per-target rows, "summary": their summary} (module docstring) for a `Trajectory` of
-    fields (T, n, ...) and targets (n, 2) m."""
+    fields (T, n, ...) and targets (n, 2) m. With `reachable` (n,) bool, every row gets "reachable" and the
+    summary is over the reachable targets (n of them) and has n_unreachable."""
     rows = per_target(trajectory, targets, hold_steps, tolerance_m)
-    return {"targets": rows, "summary": summarise(rows)}
+    if reachable is None:
+        return {"targets": rows, "summary": summarise(rows)}
+    reachable = np.asarray(reachable, bool)
+    if reachable.shape != (len(rows),):
+        raise ValueError(f"reachable must have shape ({len(rows)},), got {reachable.shape}")
+    for row, ok in zip(rows, reachable):
+        row["reachable"] = bool(ok)
+    if not reachable.any():
+        raise ValueError(f"none of the {len(rows)} targets is reachable: no summary")
+    summary = summarise([row for row in rows if row["reachable"]])
+    return {"targets": rows, "summary": {**summary, "n_unreachable": int((~reachable).sum())}}
 
 
 def reach_diagnostics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M) -> dict:

@@ -697,11 +697,16 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
     pa, aa = config_schema.combination_parts(combination)
     p = arm_params(config)
     targets = np.asarray(targets, np.float64).reshape(-1, 2)
+    reachable = reach.reachable(p, targets)
+    if not reachable.any():
+        raise RunError(f"none of the {len(targets)} targets is within the arm's reach (no posture inside the joint "
+                       f"limits puts the hand within {1e3 * reach.REACHABLE_TOLERANCE_M:g} mm of it)")
     traj = control.run_reaches(p, policy(folder, config, p, pa), policy(folder, config, p, aa),
                                jaxarm.rest_state(p), jnp.asarray(targets, p.dtype), steps, ev.epsilon_m)
-    metrics = reach.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m)
+    metrics = reach.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m, reachable)
     return {"run": str(folder), "controller": combination, "steps": steps, "hold_steps": ev.hold_steps,
-            "tolerance_m": ev.tolerance_m, "targets": metrics["targets"], "summary": metrics["summary"]}
+            "tolerance_m": ev.tolerance_m, "reachable_tolerance_m": reach.REACHABLE_TOLERANCE_M,
+            "targets": metrics["targets"], "summary": metrics["summary"]}
 
 
 def summary(folder) -> str:

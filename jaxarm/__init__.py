@@ -37,11 +37,11 @@ from jaxarm.muscles import (
     with_operating_point,
 )
 from jaxarm.params import INTEGRATORS, MUSCLE_NAMES, ArmParams, default_params
-from jaxarm.workspace import posture_bounds, sample_workspace, spread_targets
+from jaxarm.workspace import distance_to_workspace, posture_bounds, sample_workspace, spread_targets
 
 __all__ = [
     "ArmParams", "ArmState", "INTEGRATORS", "MUSCLE_NAMES", "active_force_gain", "activation_rate",
-    "control_step", "coriolis", "default_params", "endpoint", "endpoint_jacobian", "fiber_state",
+    "control_step", "coriolis", "default_params", "distance_to_workspace", "endpoint", "endpoint_jacobian", "fiber_state",
     "force_length", "force_velocity", "joint_acceleration", "joint_damping_and_limit_torques",
     "joint_limits", "joint_positions", "joint_torques", "mass_matrix", "moment_arms",
     "muscle_attachment_points", "muscle_forces", "muscle_lengths", "passive_force", "passive_muscle_force",

@@ -165,10 +165,14 @@ def test_reach_writes_the_documented_json_and_agrees_with_the_evaluation(smoke, 
     assert out.splitlines()[-1] == str(out_path)
     result = json.loads(out_path.read_text())
     assert {"targets", "summary"} <= set(result) and result["controller"] == "neat_pa+neat_aa_working"
-    assert set(result["summary"]) == {"success_rate", "median_error_m", "mean_error_m", "p95_error_m", "n"}
-    assert result["summary"]["n"] == 4 and isinstance(result["summary"]["success_rate"], float)
+    assert set(result["summary"]) == {"success_rate", "median_error_m", "mean_error_m", "p95_error_m", "n",
+                                      "n_unreachable"}
+    assert (result["summary"]["n"], result["summary"]["n_unreachable"]) == (4, 0)
+    assert isinstance(result["summary"]["success_rate"], float) and result["reachable_tolerance_m"] == 0.001
     for row, (x, y) in zip(result["targets"], targets):
-        assert set(row) == {"x", "y", "final_error_m", "min_error_m", "final_speed_mps", "steps_to_1cm", "success"}
+        assert set(row) == {"x", "y", "final_error_m", "min_error_m", "final_speed_mps", "steps_to_1cm", "success",
+                            "reachable"}
+        assert row["reachable"] is True
         assert (row["x"], row["y"]) == pytest.approx((x, y))
         assert isinstance(row["final_error_m"], float) and isinstance(row["success"], bool)
         assert row["steps_to_1cm"] is None or isinstance(row["steps_to_1cm"], int)
@@ -342,3 +346,31 @@ def test_file_system_errors_are_one_line_with_status_2_before_any_work(tmp_path)
         assert (status, out) == (2, "") and err.count("\n") == 1 and message in err, (argv, err)
     status, _, err = run_cli("show", truncated)
     assert status == 2 and 'not the metrics of a run (no "format": "experiments-metrics")' in err
+
+
+def test_reach_flags_unreachable_targets_and_reads_a_csv_with_a_byte_order_mark(smoke, tmp_path):
+    folder, _, m = smoke
+    held_out = m["evaluation"]["targets_m"]
+    rows = [held_out[0], (5.0, 5.0), held_out[1], (-3.0, 0.0), held_out[2]]
+    text = "\r\n".join(["x,y"] + [f"{x!r},{y!r}" for x, y in rows]) + "\r\n"
+    (tmp_path / "targets.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())  # as spreadsheet programs save it
+    status, out, err = finish(start_process("reach", folder, "--targets", "targets.csv", "--controller", "reference",
+                                            cwd=tmp_path))
+    assert status == 0, err
+    assert err == ("python -m experiments reach: warning: 2 of 5 targets are out of the arm's reach (no posture "
+                   "inside the joint limits puts the hand within 1 mm), left out of the summary: (5, 5), (-3, 0) m\n")
+    result = json.loads((tmp_path / "targets.reach.json").read_text())
+    assert [row["reachable"] for row in result["targets"]] == [True, False, True, False, True]
+    reachable = [row for row in result["targets"] if row["reachable"]]
+    summary = result["summary"]
+    assert (summary["n"], summary["n_unreachable"]) == (3, 2)
+    assert summary["success_rate"] == pytest.approx(np.mean([row["success"] for row in reachable]))
+    assert summary["mean_error_m"] == pytest.approx(np.mean([row["final_error_m"] for row in reachable]))
+    # the reachable ones are the held-out targets: the same reaches as the evaluation's
+    for row, evaluated in zip(reachable, m["reach"]["reference"]["targets"]):
+        assert row["final_error_m"] == pytest.approx(evaluated["final_error_m"], rel=1e-5, abs=1e-7)
+    assert out.splitlines()[0].startswith(f"reference: held {100 * summary['success_rate']:.1f} % of 3 reachable "
+                                          "targets, median ")
+    (tmp_path / "away.csv").write_text("x,y\n5,5\n")
+    status, _, err = run_cli("reach", folder, "--targets", tmp_path / "away.csv")
+    assert status == 2 and "none of the 1 targets is within the arm's reach" in err

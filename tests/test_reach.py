@@ -50,6 +50,21 @@ def test_metrics_of_known_trajectories():
     json.dumps(diagnostics, allow_nan=False)
 
 
+def test_unreachable_targets_are_flagged_and_left_out_of_the_summary():
+    inside = np.asarray(jaxarm.endpoint(P, P.reference_posture_rad), np.float64)
+    targets = np.array([inside, [5.0, 5.0], inside + [0.01, 0.0], [-3.0, 0.0], [0.0, 0.0]])
+    assert reach.reachable(P, targets).tolist() == [True, False, True, False, False]  # (0, 0): the shoulder
+    errors = np.tile([0.002, 6.3, 0.03, 2.3, 0.1], (12, 1))
+    metrics = reach.reach_metrics(trajectory(errors), targets, hold_steps=5,
+                                  reachable=reach.reachable(P, targets))
+    assert [r["reachable"] for r in metrics["targets"]] == [True, False, True, False, False]
+    assert metrics["summary"] == pytest.approx({"success_rate": 0.5, "median_error_m": 0.016, "mean_error_m": 0.016,
+                                                "p95_error_m": 0.002 + 0.95 * 0.028, "n": 2, "n_unreachable": 3})
+    assert "reachable" not in reach.reach_metrics(trajectory(errors), targets)["targets"][0]  # not asked: no flag
+    with pytest.raises(ValueError, match="none of the 5 targets is reachable"):
+        reach.reach_metrics(trajectory(errors), targets, reachable=np.zeros(5, bool))
+
+
 def test_bad_trajectories_raise():
     errors = np.full((12, 2), 0.001)
     errors[5, 1] = np.nan
