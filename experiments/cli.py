@@ -8,12 +8,14 @@ with exit status 2. Subcommands: run, list, reach, show, config-doc, arm-demo.
 import argparse
 import math
 import pathlib
+import shlex
 import sys
 
 from experiments.config import ConfigError
 
 CONFIGS = pathlib.Path(__file__).resolve().parent / "configs"
 RUNS = pathlib.Path("runs")
+INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C (128 + SIGINT), as shells report it
 
 
 class UsageError(ValueError):
@@ -72,7 +74,12 @@ def run(args):
                              f"to {path}: {error}") from None
     runner.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
                    resume=args.resume)
-    runner.run(folder)
+    try:
+        runner.run(folder)
+    except runner.Stopped as stop:
+        command = shlex.join(["python", "-m", "experiments", "run", args.config, "--out", str(folder), "--resume"])
+        print(f"python -m experiments run: stopped {stop}; to continue: {command}", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 
@@ -275,3 +282,6 @@ def main(argv=None):
     except (ConfigError, UsageError, RunError) as error:
         print(f"python -m experiments {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # (a run says where it stopped and how to continue; see `run`)
+        print(f"python -m experiments {args.command}: stopped (Ctrl-C)", file=sys.stderr)
+        return INTERRUPTED

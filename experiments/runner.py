@@ -35,6 +35,7 @@ import io
 import json
 import math
 import pathlib
+import shlex
 import tempfile
 import time
 from collections.abc import Callable
@@ -48,6 +49,7 @@ from jaxneat.report import counted
 FORMAT = "experiments-metrics"
 VERSION = 1
 CONFIG_FILE, CONFIG_AS_RUN, METRICS, LOG = "config.toml", "config.json", "metrics.json", "log.txt"
+PROGRESS_WIDTH = 110  # printed progress lines stay narrower than this (a terminal does not wrap them); log.txt has more
 
 
 class RunError(ValueError):
@@ -56,6 +58,11 @@ class RunError(ValueError):
 
 class Interrupted(RuntimeError):
     """Raised by a run stopped on purpose (`stop_after_generations`, for tests of resuming)."""
+
+
+class Stopped(Exception):
+    """A run stopped by the user (Ctrl-C, a KeyboardInterrupt): the message says where ("in stage NAME", with
+    the NEAT generation whose state the stage's checkpoint now holds), for continuing with --resume."""
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -140,9 +147,14 @@ class RunFolder:
     def relative(self, path) -> str:
         return str(pathlib.Path(path).relative_to(self.path))
 
-    def say(self, line: str) -> None:
-        """Print a progress line and append it to log.txt."""
+    def say(self, line: str, detail: str | None = None) -> None:
+        """Print a progress line (short: under PROGRESS_WIDTH characters) and append it to log.txt, or in its
+        place `detail`, the same line with every number."""
         self.echo(line)
+        self.log(line if detail is None else detail)
+
+    def log(self, line: str) -> None:
+        """Append a line to log.txt only."""
         with open(self.file(LOG), "a") as f:
             f.write(line + "\n")
 
@@ -159,7 +171,10 @@ class RunFolder:
             self.say(f"stage {name}: done before, skipped")
             return
         start = time.perf_counter()
-        extra = work() or {}
+        try:
+            extra = work() or {}
+        except KeyboardInterrupt:
+            raise Stopped(f"in stage {name}") from None
         wall = time.perf_counter() - start + extra.pop("previous_wall_s", 0.0)
         self.metrics["stages"][name] = {"wall_s": wall, **extra}
         self.save()
@@ -229,10 +244,17 @@ def run(folder, *, echo: Callable[[str], None] = print, stop_after_generations: 
     rf.say(f"run {rf.metrics['config_name']} ({config.experiment}) in {rf.path}")
     budget = _Budget(stop_after_generations)
     start = time.perf_counter()
-    config_schema.runner(config.experiment)(rf, config, budget)
+    try:
+        config_schema.runner(config.experiment)(rf, config, budget)
+    except (KeyboardInterrupt, Stopped) as stop:
+        where = str(stop) if isinstance(stop, Stopped) else "between stages"
+        rf.log(f"stopped by the user {where}")
+        raise Stopped(where) from None
     rf.metrics["complete"] = True
     rf.save()
     rf.say(f"done in {time.perf_counter() - start:.1f} s (all stages, all sessions: {rf.metrics['wall_s']:.1f} s)")
+    rf.say(f"results: {rf.path / METRICS} (every progress line in full: {rf.path / LOG})")
+    rf.say(f"to look at them: python -m experiments show {shlex.quote(str(rf.path))}")
     return rf.metrics
 
 
@@ -298,20 +320,31 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
             done = lambda s: len(entries(s)) >= stage.generations or (
                 stage.fitness_threshold is not None and entries(s)
                 and entries(s)[-1]["best_fitness"] >= stage.fitness_threshold)
-            while not done(state):
-                start = time.perf_counter()
-                nets = neat.networks(state)  # from the population alone (no grow_from): the same after a resume
-                fitness = np.asarray(task(nets))
-                state, info = neat.tell(state, fitness, eval_seconds=time.perf_counter() - start)
-                entry = {**info, "stage": f"{name}.{key}",
-                         "components": _champion_components(fitness, task.components),
-                         "wall_s": time.perf_counter() - start}
-                state = dataclasses.replace(state, history=state.history[:-1] + (entry,))
-                parts = " ".join(f"{k} {v:.4g}" for k, v in entry["components"].items())
-                rf.say(f"[{name} {key}] {format_info(info)} | champion {parts}")
-                if done(state) or len(entries(state)) % checkpoint_every == 0:
+            first_generation = state.generation
+            try:
+                while not done(state):
+                    start = time.perf_counter()
+                    nets = neat.networks(state)  # from the population alone (no grow_from): the same after a resume
+                    fitness = np.asarray(task(nets))
+                    told, info = neat.tell(state, fitness, eval_seconds=time.perf_counter() - start)
+                    entry = {**info, "stage": f"{name}.{key}",
+                             "components": _champion_components(fitness, task.components),
+                             "wall_s": time.perf_counter() - start}
+                    parts = " ".join(f"{k} {v:.4g}" for k, v in entry["components"].items())
+                    rf.say(generation_line(f"[{name} {key}]", info),
+                           f"[{name} {key}] {format_info(info)} | champion {parts}")
+                    # one assignment, after the line: a Ctrl-C anywhere leaves `state` a whole generation's
+                    # (saved below), and a generation printed but not in it is run again by --resume
+                    state = dataclasses.replace(told, history=told.history[:-1] + (entry,))
+                    if done(state) or len(entries(state)) % checkpoint_every == 0:
+                        save_checkpoint(checkpoint, state)
+                    budget.tick()
+            except KeyboardInterrupt:
+                if state.generation > first_generation:
                     save_checkpoint(checkpoint, state)
-                budget.tick()
+                saved = f", saved in {rf.relative(checkpoint)}" if checkpoint.exists() else ""
+                raise Stopped(f"in stage train.{name}.{key} at generation {state.generation} ({len(entries(state))} "
+                              f"of its {stage.generations} done{saved})") from None
             best = neat.best(state)
             save_genome(rf.file("controllers", f"{name}.{key}.genome.json"), best)
             save_genome(rf.file("controllers", f"{name}.genome.json"), best)
@@ -322,6 +355,14 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
         rf.stage(f"train.{name}.{key}", work)
         previous = checkpoint
     return previous
+
+
+def generation_line(prefix: str, info: dict) -> str:
+    """The printed line of a NEAT generation (`NEAT.tell`'s info): the numbers to follow a run by; the log has
+    them all (`jaxneat.report.format_info`)."""
+    nonfinite = f" | {info['nonfinite_fitness']} non-finite" if info["nonfinite_fitness"] else ""
+    return (f"{prefix} gen {info['generation']:3d} | best {info['best_fitness']:.4f} | mean {info['mean_fitness']:.4f} "
+            f"| species {info['num_species']} | hidden {info['mean_hidden_nodes']:.2f}{nonfinite}")
 
 
 def _history_row(entry: dict) -> dict:
@@ -562,7 +603,9 @@ def evaluate(rf: RunFolder, config, p) -> dict:
             row["start"] = int(k)
         results[combination] = {"summary": metrics["summary"], "diagnostics": diagnostics,
                                 "targets": metrics["targets"], "wall_s": time.perf_counter() - begin}
-        rf.say(f"[evaluate] {combination}: {_summary_line(results[combination])}")
+        s = metrics["summary"]
+        rf.say(f"[evaluate] {combination}: held {100 * s['success_rate']:.1f} %, median {1e3 * s['median_error_m']:.2f} "
+               f"mm, p95 {1e3 * s['p95_error_m']:.2f} mm", f"[evaluate] {combination}: {_summary_line(results[combination])}")
     rf.metrics["evaluation"] = {
         "n_targets": n, "n_starts": len(starts), "n_reaches": n * len(starts), "steps": ev.steps,
         "hold_steps": ev.hold_steps, "tolerance_m": ev.tolerance_m, "epsilon_m": ev.epsilon_m,

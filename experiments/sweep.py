@@ -257,7 +257,10 @@ def evolve(rf, config, task, budget) -> dict:
             timing[key] += value
         timing["wall_s"] += time.perf_counter() - start
         generation = states[0].generation
-        rf.say(_progress_line(generation - 1, config.generations, plan, infos, step_timing))
+        best = [info["best_fitness"] for info in infos]
+        rf.say(f"[table1] gen {generation - 1:3d}/{config.generations} | best fitness {min(best):.4f} to {max(best):.4f} "
+               f"over the {len(plan)} runs | eval {1e3 * step_timing['eval_s']:.0f} ms",
+               _progress_line(generation - 1, config.generations, plan, infos, step_timing))
         if generation == config.generations or generation % config.run.checkpoint_every == 0:
             folder = f"gen{generation:04d}"
             for r, state in enumerate(states):

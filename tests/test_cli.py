@@ -8,6 +8,7 @@ import json
 import os
 import pathlib
 import re
+import signal
 import subprocess
 import sys
 
@@ -30,11 +31,18 @@ def run_cli(*argv):
     return status, out.getvalue(), err.getvalue()
 
 
-def start_process(*argv, cwd):
+# `python -m experiments` with Ctrl-C raising KeyboardInterrupt as in a terminal, also where the tests run in
+# the background of a shell, whose children start with SIGINT ignored (Python then installs no handler)
+AS_IN_A_TERMINAL = ("import runpy, signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                    "runpy.run_module('experiments', run_name='__main__', alter_sys=True)")
+
+
+def start_process(*argv, cwd, ctrl_c=False):
     """`python -m experiments ARGV` started in a subprocess that imports this checkout (stdout, stderr: text
-    pipes, unbuffered so that progress lines arrive as they are printed)."""
+    pipes, unbuffered so that progress lines arrive as they are printed); ctrl_c: for sending it SIGINT."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "experiments", *map(str, argv)], cwd=cwd, env=env, text=True,
+    command = ["-c", AS_IN_A_TERMINAL] if ctrl_c else ["-m", "experiments"]
+    return subprocess.Popen([sys.executable, *command, *map(str, argv)], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -43,31 +51,68 @@ def finish(process) -> tuple[int, str, str]:
     return process.returncode, out, err
 
 
-# --seed and --set as a user gives them; the override changes the config but not the results (one start posture:
-# the reference posture, whatever the seed of the random ones)
-OVERRIDES = ["seed=0", "evaluation.starts_seed=778"]
+# --seed and --set as a user gives them; they change the config but not the results (one start posture: the
+# reference posture, whatever the seed of the random ones; the paper's Angle-Activation net is enabled, but no
+# combination uses it, so it is not trained)
+OVERRIDES = ["seed=0", "evaluation.starts_seed=778", "controllers.angle_activation_paper.enabled=true"]
 
 
 @pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
+def smoke_sessions(tmp_path_factory):
+    """The smoke run as a user runs it: started with --seed and --set, stopped by Ctrl-C once its second
+    generation line is printed (so the first generation is in its state: the line is printed before), then
+    continued with --resume alone. ((status, stdout, stderr) of each session)."""
     folder = tmp_path_factory.mktemp("runs") / "smoke"
-    status, out, err = run_cli("run", "smoke", "--out", folder, "--seed", 0, "--set", OVERRIDES[1])
-    assert status == 0, err
-    return folder, out, json.loads((folder / "metrics.json").read_text())
+    process = start_process("run", "smoke", "--out", folder, "--seed", 0, *[f"--set={a}" for a in OVERRIDES[1:]],
+                            cwd=folder.parent, ctrl_c=True)
+    printed = []
+    for line in process.stdout:
+        printed.append(line)
+        if sum(" gen " in line for line in printed) == 2:
+            process.send_signal(signal.SIGINT)
+            break
+    status, rest, err = finish(process)
+    first = (status, "".join(printed) + rest, err)
+    second = finish(start_process("run", "smoke", "--out", folder, "--resume", cwd=folder.parent))
+    assert second[0] == 0, second[2]
+    return folder, first, second
+
+
+@pytest.fixture(scope="module")
+def smoke(smoke_sessions):
+    """(folder, stdout of both sessions, metrics) of the smoke run."""
+    folder, first, second = smoke_sessions
+    return folder, first[1] + second[1], json.loads((folder / "metrics.json").read_text())
+
+
+def generations(lines, stage):
+    """{generation: line} of a training stage's progress lines (a generation printed just before a Ctrl-C may be
+    printed again by --resume, the same line)."""
+    pattern = rf"\[{stage}\] gen +(\d+) \| best [\d.]+ \| mean [\d.]+ \| species +\d+ \| hidden [\d.]+"
+    return {int(m[1]): line for line in lines if (m := re.match(pattern, line))}
 
 
 def test_run_prints_one_line_per_generation_a_line_per_stage_and_the_results(smoke):
     folder, out, metrics = smoke
     lines = out.splitlines()
-    pa = [l for l in lines if re.match(r"\[position_angle 0_regression\] gen +\d+ \| best [\d.]+ \| mean", l)]
-    assert len(pa) == 3 and all("champion wmse" in l and "nrmse" in l for l in pa)
-    closed = [l for l in lines if l.startswith("[angle_activation_working 0_closed_loop] gen")]
-    assert len(closed) == 2 and all("held_fraction" in l for l in closed)
+    assert list(generations(lines, "position_angle 0_regression")) == [0, 1, 2]
+    assert list(generations(lines, "angle_activation_working 0_closed_loop")) == [0, 1]
+    log = (folder / "log.txt").read_text().splitlines()  # the same lines with every number
+    assert list(generations(log, "position_angle 0_regression")) == [0, 1, 2]
+    assert all("eval" in l and "champion wmse" in l and "nrmse" in l
+               for l in generations(log, "position_angle 0_regression").values())
+    assert all("held_fraction" in l for l in generations(log, "angle_activation_working 0_closed_loop").values())
+    for line in lines:  # no line wraps in a terminal (the folder's path aside)
+        assert len(line.replace(str(folder), "DIR")) < runner.PROGRESS_WIDTH, line
+    assert lines.count("[train] not trained: angle_activation_paper (enabled, but no combination in "
+                       "evaluation.combinations uses it)") == 2  # in each session
+    assert lines[-2:] == [f"results: {folder / 'metrics.json'} (every progress line in full: {folder / 'log.txt'})",
+                          f"to look at them: python -m experiments show {folder}"]
     for stage, record in metrics["stages"].items():
         assert f"stage {stage}: {record['wall_s']:.1f} s" in lines
     table = lines.index(next(l for l in lines if l.startswith("combination")))
     assert [l.split()[0] for l in lines[table + 1:table + 3]] == ["reference", "neat_pa+neat_aa_working"]
-    printed = [pathlib.Path(l) for l in lines if l.endswith(".png")]
+    printed = [pathlib.Path(l) for l in lines if l.endswith(".png")]  # in the session that finished
     assert printed == [folder / p for p in metrics["figures"]] and len(printed) == 7
     for path in printed:
         assert path.read_bytes()[:8] == PNG
@@ -232,7 +277,7 @@ def test_show_summarises_the_run(smoke):
     status, out, _ = run_cli("show", folder)
     assert status == 0
     assert out.startswith(f"run smoke (reach, seed 0) in {folder}: complete")
-    assert f"config: {cli.CONFIGS / 'smoke.toml'}, overrides: seed=0, evaluation.starts_seed=778\n" in out
+    assert f"config: {cli.CONFIGS / 'smoke.toml'}, overrides: {', '.join(OVERRIDES)}\n" in out
     assert "stages done: datasets.position_angle (" in out and "figures (" in out
     for name, c in m["controllers"].items():
         assert f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {c['generations']} generations" in out
@@ -287,6 +332,26 @@ def test_resume_of_a_finished_run_skips_every_stage(smoke):
     assert json.loads((folder / "metrics.json").read_text())["overrides"] == OVERRIDES
 
 
+def test_ctrl_c_saves_the_state_and_says_in_one_line_how_to_continue(smoke_sessions):
+    folder, (status, out, err), (_, resumed, _) = smoke_sessions
+    assert status == 130 and err.count("\n") == 1, err  # no traceback
+    command = f"python -m experiments run smoke --out {folder} --resume"
+    stopped = re.fullmatch(r"python -m experiments run: stopped (in stage (\S+)(?: at generation (\d+) \((\d+) of its "
+                           rf"\d+ done(?:, saved in (\S+))?\))?|between stages); to continue: {re.escape(command)}\n",
+                           err)
+    assert stopped, err
+    where, stage, generation, done, checkpoint = stopped.groups()
+    assert f"stopped by the user {where}\n" in (folder / "log.txt").read_text()
+    if checkpoint:  # a NEAT stage with generations done: --resume continues from them
+        assert checkpoint == f"checkpoints/{stage.split('.', 1)[1]}.npz" and int(done) > 0
+        name, key = stage.split(".")[1:]
+        assert f"[{name} {key}] resumed from {checkpoint} at generation {generation}" in resumed
+        printed = generations(out.splitlines(), f"{name} {key}")
+        assert set(printed) <= set(range(int(generation) + 1))  # the last one printed may not be saved
+        assert int(generation) - 1 in printed
+    assert "Traceback" not in out + err
+
+
 def test_resume_refuses_another_config_naming_the_keys(smoke):
     folder = smoke[0]
     status, _, err = run_cli("run", "smoke", "--out", folder, "--resume", "--set", "evaluation.starts_seed=779")
@@ -296,9 +361,8 @@ def test_resume_refuses_another_config_naming_the_keys(smoke):
     assert status == 2 and re.search(r"was run with, at: .*controllers\.angle_activation_working\.neat\.pop_size", err)
     status, _, err = run_cli("run", "table1", "--out", folder, "--resume")
     assert status == 2 and err.strip() == (
-        f"python -m experiments run: error: --resume: the overrides {folder} was run with (seed=0 "
-        f"evaluation.starts_seed=778) do not apply to {cli.CONFIGS / 'table1.toml'}: --set evaluation.starts_seed: "
-        "evaluation: unknown key")
+        f"python -m experiments run: error: --resume: the overrides {folder} was run with ({' '.join(OVERRIDES)}) "
+        f"do not apply to {cli.CONFIGS / 'table1.toml'}: --set evaluation.starts_seed: evaluation: unknown key")
 
 
 def test_default_run_folders(tmp_path, monkeypatch):
