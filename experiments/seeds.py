@@ -118,7 +118,7 @@ def seeds_table(over: dict, per_seed: list[dict]) -> str:
 def reach_targets(folder, targets, steps: int | None = None, combination: str = "neat_pa+neat_aa_working") -> dict:
     """``runner.reach_targets`` for a run of one seed or of several. For several, ``per_seed`` holds each
     seed's {"seed", "targets", "summary"}, and the top-level ``targets`` and ``summary`` are the pooled view:
-    every seed's reaches together (each target row names its seed)."""
+    every seed's reaches together (each target row names its seed; the summary over the reachable ones)."""
     folder = pathlib.Path(folder)
     config = runner.config_as_run(folder)
     if not getattr(config, "seeds", ()):
@@ -131,6 +131,7 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
         result = runner.reach_targets(seed_folder(folder, seed), targets, steps, combination)
         per_seed.append({"seed": seed, "targets": result["targets"], "summary": result["summary"]})
     pooled = [{**row, "seed": entry["seed"]} for entry in per_seed for row in entry["targets"]]
+    summary = {**reach.summarise([row for row in pooled if row["reachable"]]),
+               "n_unreachable": sum(not row["reachable"] for row in pooled)}
     return {**{k: v for k, v in result.items() if k not in ("targets", "summary")}, "run": str(folder),
-            "seeds": list(config.seeds), "targets": pooled, "summary": reach.summarise(pooled),
-            "per_seed": per_seed}
+            "seeds": list(config.seeds), "targets": pooled, "summary": summary, "per_seed": per_seed}
