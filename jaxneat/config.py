@@ -104,6 +104,8 @@ class NEATConfig:
     compatibility_disjoint_coefficient: float = 1.0  # c2
     compatibility_weight_coefficient: float = 0.4  # c3
     compatibility_normalize_min_genes: int = 20  # N = 1 while the larger genome has fewer genes than this
+    species_representative: str = "random"  # who represents a species in the next speciation: a random member
+    # (the paper, neat-python) or its best member ("champion", Stanley's reference code)
     target_num_species: int = 0  # > 0: adjust the threshold each generation towards this many species
     compatibility_threshold_step: float = 0.3
     compatibility_threshold_min: float = 0.3
@@ -209,6 +211,7 @@ _CHOICES = {
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
     "crossover_tie_genes": ("union", "smaller"),
+    "species_representative": ("random", "champion"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
 

@@ -28,7 +28,7 @@ from jaxneat.mutation import sample_initial
 from jaxneat.network import compile_networks
 from jaxneat.recurrent import compile_recurrent
 from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
-from jaxneat.species import SpeciesSet, speciate
+from jaxneat.species import SpeciesSet, speciate, species_champions
 
 
 class CompleteExtinctionError(RuntimeError):
@@ -148,6 +148,9 @@ class NEAT:
         species, stagnant, _ = stagnation.update(state.species, fitness.value, state.member_species,
                                                   generation, c)
         member = state.member_species
+        if c.species_representative == "champion":
+            champions = species_champions(fitness.score, member, species.count)
+            species = dataclasses.replace(species, representatives=pop.take(champions))
         shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
         sizes = np.bincount(member, minlength=species.count)
         if stagnant.all():

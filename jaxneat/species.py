@@ -5,9 +5,10 @@ of the matching genes and N the gene count of the larger genome (1 while it has 
 ``compatibility_normalize_min_genes`` genes). All valid genes count, enabled or not.
 
 Speciation: every genome joins the first species (in species order) whose representative, a random member of
-that species in the previous generation, lies within the threshold; otherwise it founds a new species. The
-distances to all representatives are computed at once; genomes that found new species are resolved in blocks
-of candidate founders, with one distance matrix per block.
+that species in the previous generation (or its best member: ``species_representative``), lies within the
+threshold; otherwise it founds a new species. The distances to all representatives are computed at once;
+genomes that found new species are resolved in blocks of candidate founders, with one distance matrix per
+block.
 """
 
 from __future__ import annotations
@@ -219,6 +220,14 @@ class SpeciesSet:
     def empty(cls, template: Population) -> "SpeciesSet":
         none = np.zeros(0, np.int64)
         return cls(none, none, none, np.zeros(0), template.take(none), 0)
+
+
+def species_champions(score: np.ndarray, member: np.ndarray, count: int) -> np.ndarray:
+    """(count,) genome index of the best member of every species (ties: the lowest index); every species
+    must have a member."""
+    order = np.lexsort((np.arange(score.size), -score, member))
+    sizes = np.bincount(member, minlength=count)
+    return order[np.cumsum(sizes) - sizes]
 
 
 def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEATConfig,

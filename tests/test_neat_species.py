@@ -189,3 +189,41 @@ def test_crossover_of_equally_fit_parents_takes_both_or_the_smaller_ones_genes(t
         assert genes == {a, b}
     else:
         assert a | b in genes
+
+
+def test_species_champions_are_the_best_member_of_every_species():
+    from jaxneat.species import species_champions
+
+    rng = np.random.default_rng(4)
+    member = rng.permutation(np.repeat(np.arange(7), rng.integers(1, 9, 7)))
+    score = rng.integers(0, 4, member.size).astype(float)  # many ties: the lowest index wins
+    champions = species_champions(score, member, 7)
+    for s in range(7):
+        members = [i for i in range(member.size) if member[i] == s]
+        assert champions[s] == max(members, key=lambda i: (score[i], -i))
+
+
+def test_champion_representatives_are_what_the_next_speciation_compares_with(monkeypatch):
+    import jaxneat.neat as neat_module
+    from jaxneat.species import species_champions
+
+    seen = []
+
+    def recording(pop, species, *args):
+        seen.append(species)
+        return speciate(pop, species, *args)
+
+    monkeypatch.setattr(neat_module, "speciate", recording)
+    # Weights spread by fitness and a small threshold: several species of several members (so that a random
+    # representative is rarely the champion; with species_representative = "random" this test fails).
+    neat = NEAT(CONFIG.replace(species_representative="champion", pop_size=40, compatibility_threshold=0.5))
+    state = neat.init(0)
+    fitness = np.random.default_rng(0).random(40)
+    state.population.conn_weight[state.population.conn_valid] += fitness.repeat(3).astype(np.float32)
+    nxt, info = neat.tell(state, fitness)
+    offspring_species = seen[-1]
+    champions = species_champions(fitness, state.member_species, state.species.count)
+    kept = [np.flatnonzero(state.species.ids == i)[0] for i in offspring_species.ids]
+    assert len(kept) >= 2
+    expected = state.population.take(champions[kept])
+    assert np.array_equal(offspring_species.representatives.conn_weight, expected.conn_weight)
