@@ -377,12 +377,14 @@ PAPER_OPEN_CHOICES = {
                                "generations with 4.0 hidden nodes in the winners; 1.0 / 1.5 / 2.0 / 2.5 / 3.0 / 4.0 "
                                "were measured (docs/xor_ablations.md) and 1.5 was best (30.8 generations and 2.7 hidden "
                                "nodes on the 60 tuning seeds; 34.0 and 3.2 on 100 fresh seeds, no failure)",
-    "single_structural_mutation / mutate_attributes_with_structure / mate_only_prob / crossover_tie_genes":
-        "off / on / 0 / union (neat-python-like): Stanley's reference code allows one structural mutation per "
-        "offspring and then no weight mutation, leaves 20 % of crossover children unmutated and gives equally "
-        "fit parents' extra genes from the smaller parent only; on XOR (30 seeds each) none of these, alone or "
-        "together, changed the generations or the winners' size beyond the seed noise "
-        "(docs/xor_ablations.md), so the preset keeps the simpler rules",
+    "single_structural_mutation / mutate_attributes_with_structure / mate_only_prob / crossover_tie_genes / "
+    "species_representative":
+        "off / on / 0 / union / random (the paper's text, neat-python-like): Stanley's reference code allows one "
+        "structural mutation per offspring and then no weight mutation, leaves 20 % of crossover children "
+        "unmutated, gives equally fit parents' extra genes from the smaller parent only and compares with "
+        "each species' champion; on XOR (30-60 seeds each) none of these, alone or together, made the "
+        "generations or the winners' size better beyond the seed noise (docs/xor_ablations.md), so the preset "
+        "keeps the simpler rules",
 }
 
 # neat-python's stock XOR example config (examples/xor/config-feedforward). Differences that remain:
