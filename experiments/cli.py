@@ -8,6 +8,7 @@ with exit status 2. Subcommands: run, list, reach, show, config-doc, arm-demo.
 import argparse
 import math
 import pathlib
+import shlex
 import sys
 
 from experiments import compile_cache
@@ -15,6 +16,7 @@ from experiments.config import ConfigError
 
 CONFIGS = pathlib.Path(__file__).resolve().parent / "configs"
 RUNS = pathlib.Path("runs")
+INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C (128 + SIGINT), as shells report it
 
 
 class UsageError(ValueError):
@@ -61,12 +63,24 @@ def run(args):
 
     path, name = find_config(args.config)
     text = path.read_text()
-    config = schema.resolve(text, str(path), seed=args.seed, assignments=args.set)
-    folder = pathlib.Path(args.out) if args.out else default_folder(name, config.seed, args.resume)
     assignments = ([f"seed={args.seed}"] if args.seed is not None else []) + list(args.set)
+    config = schema.resolve(text, str(path), assignments=assignments)
+    folder = pathlib.Path(args.out) if args.out else default_folder(name, config.seed, args.resume)
+    if args.resume:  # the run's own --seed / --set first; those given now may repeat or change them
+        recorded = runner.recorded_overrides(folder)
+        try:
+            config = schema.resolve(text, str(path), assignments=recorded + assignments)
+        except ConfigError as error:
+            raise UsageError(f"--resume: the overrides {folder} was run with ({' '.join(recorded)}) do not apply "
+                             f"to {path}: {error}") from None
     runner.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
                    resume=args.resume)
-    runner.run(folder)
+    try:
+        runner.run(folder)
+    except runner.Stopped as stop:
+        command = shlex.join(["python", "-m", "experiments", "run", args.config, "--out", str(folder), "--resume"])
+        print(f"python -m experiments run: stopped {stop}; to continue: {command}", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 
@@ -80,7 +94,7 @@ def add_run(subparsers):
                         help="override a config key, e.g. --set controllers.position_angle.stages.0.generations=5 "
                              "(value: a TOML literal); repeatable")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out (default: the last "
-                        "runs/CONFIG-seedN) where it stopped")
+                        "runs/CONFIG-seedN) where it stopped, with the --seed / --set it was started with")
     parser.set_defaults(run=run)
 
 
@@ -103,12 +117,15 @@ def add_list(subparsers):
 
 
 def read_targets(path) -> list[tuple[float, float]]:
-    """Targets (x, y) in m from a CSV file with the header `x,y`, one target per row."""
+    """Targets (x, y) in m from a CSV file with the header `x,y`, one target per row (UTF-8, with or without
+    the byte-order mark that spreadsheet programs write)."""
     path = pathlib.Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except OSError as error:
         raise UsageError(f"--targets {path}: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise UsageError(f"--targets {path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
     if not lines or [c.strip().lower() for c in lines[0].split(",")] != ["x", "y"]:
         raise UsageError(f"{path} line 1: expected the header x,y, got {lines[0] if lines else ''!r}")
     targets = []
@@ -134,12 +151,18 @@ def reach(args):
     from experiments import runner, seeds
 
     targets = read_targets(args.targets)
-    result = seeds.reach_targets(args.run_dir, targets, args.steps, args.controller)
     out = pathlib.Path(args.out) if args.out else pathlib.Path(args.targets).with_suffix(".reach.json")
+    runner.check_writable(out, "--out" if args.out else "output (next to --targets; pass --out)")
+    result = seeds.reach_targets(args.run_dir, targets, args.steps, args.controller)
     runner.write_json(out, result)
     s = result["summary"]
-    print(f"{args.controller}: held {100 * s['success_rate']:.1f} % of {s['n']}, median {1e3 * s['median_error_m']:.2f} "
-          f"mm, mean {1e3 * s['mean_error_m']:.2f} mm, p95 {1e3 * s['p95_error_m']:.2f} mm")
+    if s["n_unreachable"]:
+        away = ", ".join(f"({r['x']:g}, {r['y']:g})" for r in result["targets"] if not r["reachable"])
+        print(f"python -m experiments reach: warning: {s['n_unreachable']} of {len(targets)} targets are out of the "
+              f"arm's reach (no posture inside the joint limits puts the hand within "
+              f"{1e3 * result['reachable_tolerance_m']:g} mm), left out of the summary: {away} m", file=sys.stderr)
+    print(f"{args.controller}: held {100 * s['success_rate']:.1f} % of {s['n']} reachable targets, median "
+          f"{1e3 * s['median_error_m']:.2f} mm, mean {1e3 * s['mean_error_m']:.2f} mm, p95 {1e3 * s['p95_error_m']:.2f} mm")
     print(out)
     return 0
 
@@ -262,3 +285,6 @@ def main(argv=None):
     except (ConfigError, UsageError, RunError) as error:
         print(f"python -m experiments {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # (a run says where it stopped and how to continue; see `run`)
+        print(f"python -m experiments {args.command}: stopped (Ctrl-C)", file=sys.stderr)
+        return INTERRUPTED

@@ -35,6 +35,8 @@ import io
 import json
 import math
 import pathlib
+import shlex
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -42,10 +44,12 @@ import numpy as np
 
 from experiments import config as config_schema
 from jaxneat.genome_io import write_atomically
+from jaxneat.report import counted
 
 FORMAT = "experiments-metrics"
 VERSION = 1
 CONFIG_FILE, CONFIG_AS_RUN, METRICS, LOG = "config.toml", "config.json", "metrics.json", "log.txt"
+PROGRESS_WIDTH = 110  # printed progress lines stay narrower than this (a terminal does not wrap them); log.txt has more
 
 
 class RunError(ValueError):
@@ -54,6 +58,11 @@ class RunError(ValueError):
 
 class Interrupted(RuntimeError):
     """Raised by a run stopped on purpose (`stop_after_generations`, for tests of resuming)."""
+
+
+class Stopped(Exception):
+    """A run stopped by the user (Ctrl-C, a KeyboardInterrupt): the message says where ("in stage NAME", with
+    the NEAT generation whose state the stage's checkpoint now holds), for continuing with --resume."""
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -81,8 +90,45 @@ def write_json(path, value) -> None:
 
 
 def read_json(path):
-    with open(path) as f:
-        return json.load(f)
+    """The JSON value of a run-folder file; a RunError naming the file if it is not valid JSON (truncated)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except ValueError as error:  # json.JSONDecodeError and UnicodeDecodeError
+        raise RunError(f"{path}: not valid JSON ({error}); the file is damaged or not a run's") from None
+
+
+def load_metrics(folder) -> dict:
+    """metrics.json of a run folder, checked to be one (a RunError says why not)."""
+    path = pathlib.Path(folder) / METRICS
+    if not path.is_file():
+        raise RunError(f"{folder}: no {METRICS} (not a run folder)")
+    metrics = read_json(path)
+    if not isinstance(metrics, dict) or metrics.get("format") != FORMAT:
+        raise RunError(f"{path}: not the metrics of a run (no \"format\": \"{FORMAT}\")")
+    return metrics
+
+
+def _file_above(path: pathlib.Path) -> pathlib.Path | None:
+    """The nearest existing folder above `path` if it is a file instead (so nothing can be created below it)."""
+    existing = next(parent for parent in path.absolute().parents if parent.exists())
+    return None if existing.is_dir() else existing
+
+
+def check_writable(path, what: str) -> None:
+    """A RunError naming `what` and `path` unless a file can be written at `path` (its folder is created if
+    missing): for checking an output before the work that produces it."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise RunError(f"{what} {path}: is a folder, not a file")
+    if (blocking := _file_above(path)) is not None:
+        raise RunError(f"{what} {path}: {blocking} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"):
+            pass
+    except OSError as error:
+        raise RunError(f"{what} {path}: cannot write there ({error.strerror})") from None
 
 
 class RunFolder:
@@ -91,7 +137,7 @@ class RunFolder:
     def __init__(self, path, echo: Callable[[str], None] = print):
         self.path = pathlib.Path(path)
         self.echo = echo
-        self.metrics = read_json(self.path / METRICS) if (self.path / METRICS).exists() else None
+        self.metrics = load_metrics(self.path) if (self.path / METRICS).exists() else None
 
     def file(self, *parts) -> pathlib.Path:
         path = self.path.joinpath(*parts)
@@ -101,9 +147,14 @@ class RunFolder:
     def relative(self, path) -> str:
         return str(pathlib.Path(path).relative_to(self.path))
 
-    def say(self, line: str) -> None:
-        """Print a progress line and append it to log.txt."""
+    def say(self, line: str, detail: str | None = None) -> None:
+        """Print a progress line (short: under PROGRESS_WIDTH characters) and append it to log.txt, or in its
+        place `detail`, the same line with every number."""
         self.echo(line)
+        self.log(line if detail is None else detail)
+
+    def log(self, line: str) -> None:
+        """Append a line to log.txt only."""
         with open(self.file(LOG), "a") as f:
             f.write(line + "\n")
 
@@ -120,7 +171,10 @@ class RunFolder:
             self.say(f"stage {name}: done before, skipped")
             return
         start = time.perf_counter()
-        extra = work() or {}
+        try:
+            extra = work() or {}
+        except KeyboardInterrupt:
+            raise Stopped(f"in stage {name}") from None
         wall = time.perf_counter() - start + extra.pop("previous_wall_s", 0.0)
         self.metrics["stages"][name] = {"wall_s": wall, **extra}
         self.save()
@@ -132,10 +186,21 @@ def config_as_run(folder) -> object:
     return config_schema.parse(read_json(pathlib.Path(folder) / CONFIG_AS_RUN))
 
 
+def recorded_overrides(folder) -> list[str]:
+    """The --seed / --set assignments ("dotted.key=value") a run folder was started with."""
+    if not (pathlib.Path(folder) / METRICS).exists():
+        raise RunError(f"--resume: {folder} holds no run (no {METRICS})")
+    overrides = load_metrics(folder).get("overrides")
+    if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
+        raise RunError(f"{pathlib.Path(folder) / METRICS}: overrides: expected a list of strings, got {overrides!r}")
+    return overrides
+
+
 def prepare(folder, config, *, config_name: str, source: str, source_text: str, assignments=(),
             resume: bool = False) -> pathlib.Path:
-    """Create a new run folder (config.toml, config.json, metrics.json), or check that `folder` holds a run
-    of the same config to resume. Returns its path."""
+    """Create a new run folder (config.toml, config.json, metrics.json, which records `assignments`, the
+    --seed / --set overrides), or check that `folder` holds a run of the same config to resume. Returns its
+    path."""
     folder = pathlib.Path(folder)
     as_run = config_schema.to_dict(config)
     if resume:
@@ -147,17 +212,24 @@ def prepare(folder, config, *, config_name: str, source: str, source_text: str, 
             raise RunError(f"--resume: the config differs from the one {folder} was run with, at: "
                              f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")
         return folder
+    if folder.exists() and not folder.is_dir():
+        raise RunError(f"{folder}: is a file, not a run folder")
+    if (blocking := _file_above(folder)) is not None:
+        raise RunError(f"{folder}: cannot create the run folder there ({blocking} is a file, not a folder)")
     if folder.exists() and any(folder.iterdir()):
         raise RunError(f"{folder} exists and is not empty: pass --resume to continue that run, or --out "
                               "for another folder")
-    folder.mkdir(parents=True, exist_ok=True)
-    write_atomically(folder / CONFIG_FILE, source_text.encode())
-    write_json(folder / CONFIG_AS_RUN, as_run)
-    write_json(folder / METRICS, {
-        "format": FORMAT, "version": VERSION, "experiment": config.experiment, "config_name": config_name,
-        "description": config.description, "source": source, "overrides": list(assignments), "seed": config.seed,
-        "complete": False, "stages": {}, "wall_s": 0.0,
-    })
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_atomically(folder / CONFIG_FILE, source_text.encode())
+        write_json(folder / CONFIG_AS_RUN, as_run)
+        write_json(folder / METRICS, {
+            "format": FORMAT, "version": VERSION, "experiment": config.experiment, "config_name": config_name,
+            "description": config.description, "source": source, "overrides": list(assignments),
+            "seed": config.seed, "complete": False, "stages": {}, "wall_s": 0.0,
+        })
+    except OSError as error:  # an unwritable place, or a path below a regular file
+        raise RunError(f"{folder}: cannot create the run folder there ({error.strerror})") from None
     return folder
 
 
@@ -172,10 +244,17 @@ def run(folder, *, echo: Callable[[str], None] = print, stop_after_generations: 
     rf.say(f"run {rf.metrics['config_name']} ({config.experiment}) in {rf.path}")
     budget = _Budget(stop_after_generations)
     start = time.perf_counter()
-    config_schema.runner(config.experiment)(rf, config, budget)
+    try:
+        config_schema.runner(config.experiment)(rf, config, budget)
+    except (KeyboardInterrupt, Stopped) as stop:
+        where = str(stop) if isinstance(stop, Stopped) else "between stages"
+        rf.log(f"stopped by the user {where}")
+        raise Stopped(where) from None
     rf.metrics["complete"] = True
     rf.save()
     rf.say(f"done in {time.perf_counter() - start:.1f} s (all stages, all sessions: {rf.metrics['wall_s']:.1f} s)")
+    rf.say(f"results: {rf.path / METRICS} (every progress line in full: {rf.path / LOG})")
+    rf.say(f"to look at them: python -m experiments show {shlex.quote(str(rf.path))}")
     return rf.metrics
 
 
@@ -241,20 +320,31 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
             done = lambda s: len(entries(s)) >= stage.generations or (
                 stage.fitness_threshold is not None and entries(s)
                 and entries(s)[-1]["best_fitness"] >= stage.fitness_threshold)
-            while not done(state):
-                start = time.perf_counter()
-                nets = neat.networks(state)  # from the population alone: the same after a resume
-                fitness = np.asarray(task(nets))
-                state, info = neat.tell(state, fitness, eval_seconds=time.perf_counter() - start)
-                entry = {**info, "stage": f"{name}.{key}",
-                         "components": _champion_components(fitness, task.components),
-                         "wall_s": time.perf_counter() - start}
-                state = dataclasses.replace(state, history=state.history[:-1] + (entry,))
-                parts = " ".join(f"{k} {v:.4g}" for k, v in entry["components"].items())
-                rf.say(f"[{name} {key}] {format_info(info)} | champion {parts}")
-                if done(state) or len(entries(state)) % checkpoint_every == 0:
+            first_generation = state.generation
+            try:
+                while not done(state):
+                    start = time.perf_counter()
+                    nets = neat.networks(state)  # from the population alone: the same after a resume
+                    fitness = np.asarray(task(nets))
+                    told, info = neat.tell(state, fitness, eval_seconds=time.perf_counter() - start)
+                    entry = {**info, "stage": f"{name}.{key}",
+                             "components": _champion_components(fitness, task.components),
+                             "wall_s": time.perf_counter() - start}
+                    parts = " ".join(f"{k} {v:.4g}" for k, v in entry["components"].items())
+                    rf.say(generation_line(f"[{name} {key}]", info),
+                           f"[{name} {key}] {format_info(info)} | champion {parts}")
+                    # one assignment, after the line: a Ctrl-C anywhere leaves `state` a whole generation's
+                    # (saved below), and a generation printed but not in it is run again by --resume
+                    state = dataclasses.replace(told, history=told.history[:-1] + (entry,))
+                    if done(state) or len(entries(state)) % checkpoint_every == 0:
+                        save_checkpoint(checkpoint, state)
+                    budget.tick()
+            except KeyboardInterrupt:
+                if state.generation > first_generation:
                     save_checkpoint(checkpoint, state)
-                budget.tick()
+                saved = f", saved in {rf.relative(checkpoint)}" if checkpoint.exists() else ""
+                raise Stopped(f"in stage train.{name}.{key} at generation {state.generation} ({len(entries(state))} "
+                              f"of its {stage.generations} done{saved})") from None
             best = neat.best(state)
             recurrent = not neat_config.feed_forward
             save_genome(rf.file("controllers", f"{name}.{key}.genome.json"), best, recurrent)
@@ -266,6 +356,14 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
         rf.stage(f"train.{name}.{key}", work)
         previous = checkpoint
     return previous
+
+
+def generation_line(prefix: str, info: dict) -> str:
+    """The printed line of a NEAT generation (`NEAT.tell`'s info): the numbers to follow a run by; the log has
+    them all (`jaxneat.report.format_info`)."""
+    nonfinite = f" | {info['nonfinite_fitness']} non-finite" if info["nonfinite_fitness"] else ""
+    return (f"{prefix} gen {info['generation']:3d} | best {info['best_fitness']:.4f} | mean {info['mean_fitness']:.4f} "
+            f"| species {info['num_species']} | hidden {info['mean_hidden_nodes']:.2f}{nonfinite}")
 
 
 def _history_row(entry: dict) -> dict:
@@ -504,7 +602,9 @@ def evaluate(rf: RunFolder, config, p) -> dict:
             row["start"] = int(k)
         results[combination] = {"summary": metrics["summary"], "diagnostics": diagnostics,
                                 "targets": metrics["targets"], "wall_s": time.perf_counter() - begin}
-        rf.say(f"[evaluate] {combination}: {_summary_line(results[combination])}")
+        s = metrics["summary"]
+        rf.say(f"[evaluate] {combination}: held {100 * s['success_rate']:.1f} %, median {1e3 * s['median_error_m']:.2f} "
+               f"mm, p95 {1e3 * s['p95_error_m']:.2f} mm", f"[evaluate] {combination}: {_summary_line(results[combination])}")
     rf.metrics["evaluation"] = {
         "n_targets": n, "n_starts": len(starts), "n_reaches": n * len(starts), "steps": ev.steps,
         "hold_steps": ev.hold_steps, "tolerance_m": ev.tolerance_m, "epsilon_m": ev.epsilon_m,
@@ -583,6 +683,9 @@ def run_reach(rf: RunFolder, config, budget) -> None:
     p = arm_params(config)
     rf.metrics.setdefault("datasets", {})
     rf.metrics.setdefault("controllers", {})
+    if skipped := config.skipped_controllers():
+        rf.say(f"[train] not trained: {', '.join(skipped)} (enabled, but no combination in evaluation.combinations "
+               "uses it)")
     for name in needed_datasets(config):
         def work(name=name):
             dataset = build_dataset(name, config, p)
@@ -636,29 +739,33 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
     pa, aa = config_schema.combination_parts(combination)
     p = arm_params(config)
     targets = np.asarray(targets, np.float64).reshape(-1, 2)
+    reachable = reach.reachable(p, targets)
+    if not reachable.any():
+        raise RunError(f"none of the {len(targets)} targets is within the arm's reach (no posture inside the joint "
+                       f"limits puts the hand within {1e3 * reach.REACHABLE_TOLERANCE_M:g} mm of it)")
     traj = control.run_reaches(p, policy(folder, config, p, pa), policy(folder, config, p, aa),
                                jaxarm.rest_state(p), jnp.asarray(targets, p.dtype), steps, ev.epsilon_m)
-    metrics = reach.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m)
+    metrics = reach.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m, reachable)
     return {"run": str(folder), "controller": combination, "steps": steps, "hold_steps": ev.hold_steps,
-            "tolerance_m": ev.tolerance_m, "targets": metrics["targets"], "summary": metrics["summary"]}
+            "tolerance_m": ev.tolerance_m, "reachable_tolerance_m": reach.REACHABLE_TOLERANCE_M,
+            "targets": metrics["targets"], "summary": metrics["summary"]}
 
 
 def summary(folder) -> str:
     """A short human summary of a run folder (finished or not)."""
     folder = pathlib.Path(folder)
-    if not (folder / METRICS).exists():
-        raise RunError(f"{folder}: no {METRICS} (not a run folder)")
-    m = read_json(folder / METRICS)
+    m = load_metrics(folder)
     lines = [f"run {m['config_name']} ({m['experiment']}, seed {m['seed']}) in {folder}: "
              f"{'complete' if m['complete'] else 'not complete'}, {m['wall_s']:.1f} s of stages"]
     if m.get("description"):
         lines.append(f"  {m['description']}")
+    lines.append(f"config: {m['source']}, overrides: {', '.join(m['overrides']) or 'none'}")
     lines.append("stages done: " + ", ".join(f"{k} ({v['wall_s']:.1f} s)" for k, v in m["stages"].items()))
     for name, c in m.get("controllers", {}).items():
-        lines.append(f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {c['generations']} generations "
-                     f"of {c['pop_size']}, {c['hidden_nodes']} hidden nodes, {c['enabled_connections']} enabled "
-                     f"connections, {c['train_wall_s']:.1f} s (evaluation {c['eval_s']:.1f} s, reproduction "
-                     f"{c['reproduction_s']:.1f} s)")
+        lines.append(f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {counted(c['generations'], 'generation')} "
+                     f"of {c['pop_size']}, {counted(c['hidden_nodes'], 'hidden node')}, "
+                     f"{counted(c['enabled_connections'], 'enabled connection')}, {c['train_wall_s']:.1f} s (evaluation "
+                     f"{c['eval_s']:.1f} s, reproduction {c['reproduction_s']:.1f} s)")
     if m.get("reach"):
         e = m["evaluation"]
         lines.append(f"reach: {e['n_targets']} held-out targets x {e['n_starts']} start posture(s), {e['steps']} steps")

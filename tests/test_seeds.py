@@ -71,7 +71,7 @@ def test_reach_on_a_multi_seed_run_reports_every_seed_and_the_pool(two_seeds):
     targets = np.array([[0.05, 0.45], [0.1, 0.4]])
     result = seeds.reach_targets(folder, targets)
     assert [entry["seed"] for entry in result["per_seed"]] == [0, 1]
-    assert result["summary"]["n"] == 4 and len(result["targets"]) == 4
+    assert result["summary"]["n"] == 4 and result["summary"]["n_unreachable"] == 0 and len(result["targets"]) == 4
     assert [row["seed"] for row in result["targets"]] == [0, 0, 1, 1]
     alone = runner.reach_targets(seeds.seed_folder(folder, 1), targets)
     assert result["per_seed"][1]["summary"] == alone["summary"]  # the same program on the same device
