@@ -7,8 +7,8 @@ no pyplot state; the arm itself is drawn by `jaxarm.plot.draw_arm`).
   steps with the hand track so far, and the whole hand track to the target; one column per design.
 - `fitness_curves`: best and mean fitness per generation of every trained controller, stages marked.
 - `network`: `jaxneat.draw` of an evolved genome with its inputs and outputs named.
-- `reach_errors`: hand-target error against control step for every controller combination: the median
-  over the held-out reaches and the 10-90 % band, with the success tolerance.
+- `reach_errors`: hand-target error against control step, one panel per controller combination: the
+  median over the held-out reaches and the 10-90 % band, the other combinations' medians, the tolerance.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 import jaxarm
 from jaxneat.genome_io import write_atomically
@@ -65,7 +66,7 @@ def reach_sequence(p, tracks, target, partial_steps: int, folder) -> list[pathli
     """Figs. 8-10 in `folder` (fig8_initial.png, fig9_after_steps.png, fig10_track.png) from `tracks`, a list
     of (label, theta (T + 1, 3) rad, activation (T + 1, 9)) of one reach each, starting at step 0, towards
     `target` (2,) m."""
-    from jaxarm.plot import draw_arm
+    from jaxarm.plot import draw_arm, muscle_legend_handles
 
     folder = pathlib.Path(folder)
     target = np.asarray(target, np.float64)
@@ -89,9 +90,12 @@ def reach_sequence(p, tracks, target, partial_steps: int, folder) -> list[pathli
                 ax.plot(hands[:, 0], hands[:, 1], ".", color="tab:blue", markersize=4, zorder=6, label="hand track")
             ax.scatter(*target, color="red", s=40, zorder=7, label="target")
             _limits(ax, p)
-            ax.legend(fontsize=7, loc="lower left")
             ax.set_title(f"{label}\n{_relative(target, hands[-1])}", fontsize=9)
+        handles = ax.get_legend_handles_labels()[0] + muscle_legend_handles()  # below the panels: none hidden
+        columns = min(len(handles), 3 * len(tracks))
+        figure.legend(handles=handles, loc="lower center", ncol=columns, fontsize=7, frameon=False)
         figure.suptitle(title, fontsize=10)
+        figure.tight_layout(rect=(0, 0.04 + 0.04 * -(-len(handles) // columns), 1, 1))
         paths.append(_save(figure, folder / name))
     return paths
 
@@ -125,7 +129,7 @@ def node_names(features) -> dict[int, str]:
 
     if isinstance(features, PositionAngleFeatures):
         inputs = [f"θ{j + 1}" for j in range(3)]
-        for frame in features.target_frames:  # short labels: they are drawn inside the node circles
+        for frame in features.target_frames:  # short labels: they stand beside the node circles
             suffix = {"base": "", "upper_arm": "_ua", "forearm": "_fa", "hand": "_h"}[frame]
             inputs += [f"x{suffix}", f"y{suffix}"]
         outputs = [f"Δθ{j + 1}" for j in range(3)]
@@ -146,29 +150,47 @@ def network(genome, features, path, name: str) -> pathlib.Path:
     buffer = io.BytesIO()
     fitness = "" if genome.fitness is None else f"fitness {genome.fitness:.4f}, "
     draw(genome, buffer, title=f"{name}: {fitness}{counted(genome.num_hidden, 'hidden node')}, "
-                               f"{counted(genome.num_enabled, 'enabled connection')} (dashed: disabled; red +, blue -)", node_names=node_names(features))
+                               f"{counted(genome.num_enabled, 'enabled connection')}", node_names=node_names(features))
     write_atomically(path, buffer.getvalue())
     return path
 
 
 def reach_errors(errors: dict, results: dict, tolerance_m: float, path) -> pathlib.Path:
-    """Hand-target error (mm, log scale) against control step: median and 10-90 % band of each combination's
-    reaches; errors {combination: (T, n) m}, results {combination: {"summary": ...}} for the legend."""
-    figure = Figure(figsize=(7.0, 4.4))
-    ax = figure.add_subplot(1, 1, 1)
-    for k, (combination, error) in enumerate(errors.items()):
-        error_mm = 1e3 * np.asarray(error, np.float64)
-        step = np.arange(1, error_mm.shape[0] + 1)
-        low, median, high = np.percentile(error_mm, [10, 50, 90], axis=1)
+    """Hand-target error (mm, log scale) against control step, one panel per combination (shared axes): its
+    median and 10-90 % band over the held-out reaches, the other combinations' medians in grey for comparison,
+    the success tolerance; errors {combination: (T, n) m}, results {combination: {"summary": ...}}."""
+    columns = min(len(errors), 3)
+    rows = -(-len(errors) // columns)
+    figure = Figure(figsize=(3.6 * columns + 0.6, 2.9 * rows + 0.8))
+    axes = figure.subplots(rows, columns, sharex=True, sharey=True, squeeze=False).ravel()
+    error_mm = {name: 1e3 * np.asarray(error, np.float64) for name, error in errors.items()}
+    for k, (combination, error) in enumerate(error_mm.items()):
+        ax = axes[k]
+        step = np.arange(1, error.shape[0] + 1)
+        for other, other_error in error_mm.items():
+            if other != combination:
+                ax.plot(step, np.median(other_error, axis=1), color="0.7", linewidth=1)
+        low, median, high = np.percentile(error, [10, 50, 90], axis=1)
+        ax.fill_between(step, low, high, color=f"C{k}", alpha=0.25, linewidth=0, label="10-90 % of the reaches")
+        ax.plot(step, median, color=f"C{k}", linewidth=2, label="median")
+        ax.axhline(1e3 * tolerance_m, color="black", linestyle="--", linewidth=1, label="tolerance")
+        ax.set_yscale("log")
         summary = results[combination]["summary"]
-        label = (f"{combination}: held {100 * summary['success_rate']:.0f} %, median "
-                 f"{1e3 * summary['median_error_m']:.2f} mm")
-        ax.plot(step, median, color=f"C{k}", label=label)
-        ax.fill_between(step, low, high, color=f"C{k}", alpha=0.2, linewidth=0)
-    ax.axhline(1e3 * tolerance_m, color="black", linestyle="--", linewidth=1, label="tolerance")
-    ax.set_yscale("log")
-    ax.set_xlabel("control step (50 ms)")
-    ax.set_ylabel("hand-target error (mm)")
-    ax.legend(fontsize=7)
-    ax.set_title("Closed-loop reaching on held-out targets: median and 10-90 % of the reaches", fontsize=10)
+        ax.set_title(f"{combination}\nheld {100 * summary['success_rate']:.0f} %, median "
+                     f"{1e3 * summary['median_error_m']:.2f} mm", fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+        if k % columns == 0:
+            ax.set_ylabel("hand-target error (mm)")
+        if k >= len(errors) - columns:
+            ax.set_xlabel("control step (50 ms)")
+            ax.tick_params(labelbottom=True)
+    for ax in axes[len(errors):]:
+        ax.set_visible(False)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if len(errors) > 1:
+        handles.append(Line2D([], [], color="0.7", linewidth=1))
+        labels.append("the other combinations' medians")
+    figure.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    figure.suptitle("Closed-loop reaching on held-out targets", fontsize=10)
+    figure.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(figure, path)

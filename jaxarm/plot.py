@@ -13,6 +13,7 @@ import jax
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from jaxarm import endpoint, force_length, force_velocity, joint_positions, muscle_attachment_points, passive_force
 
@@ -61,6 +62,14 @@ def draw_arm(ax, p, theta, activation=None, show_labels=False):
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     return ax
+
+
+def muscle_legend_handles():
+    """Legend entries for the muscles `draw_arm` draws: the colours of flexors and extensors, and what the line
+    width and opacity show."""
+    return [Line2D([], [], color=_FLEXOR_COLOUR, linewidth=2.5, label="flexors 1, 3, 5, 7, 9"),
+            Line2D([], [], color=_EXTENSOR_COLOUR, linewidth=2.5, label="extensors 2, 4, 6, 8"),
+            Line2D([], [], color="grey", linewidth=1.0, alpha=0.5, label="width, opacity: activation")]
 
 
 def _reach_limits(ax, p):

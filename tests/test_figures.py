@@ -37,12 +37,21 @@ def test_node_names_follow_the_feature_layout():
     assert [names[int(i)] for i in outputs] == [f"e{j + 1}" for j in range(9)]
 
 
-def test_network_drawing(tmp_path):
+def test_network_drawing_grows_with_the_network(tmp_path):
     pa = features.PositionAngleFeatures.for_arm(P)
-    genome = NEAT(NEATConfig.preset("paper", num_inputs=5, num_outputs=3, pop_size=2)).init(0).population.genome(1)
+    genome = NEAT(NEATConfig.preset("paper", num_inputs=pa.num_inputs, num_outputs=3, pop_size=2)).init(0) \
+        .population.genome(1)
     path = figures.network(genome, pa, tmp_path / "net.png", "position angle")
     assert path == tmp_path / "net.png"
     assert_png(path)
+    # a fully connected 21-input net (the paper's Angle-Activation inputs): every node keeps 0.3 in of height
+    aa = features.AngleActivationFeatures.for_arm(P, inputs=("fiber_length", "fiber_velocity", "dtheta"))
+    big = NEAT(NEATConfig.preset("paper", num_inputs=aa.num_inputs, num_outputs=9, pop_size=2)).init(0) \
+        .population.genome(0)
+    large = figures.network(big, aa, tmp_path / "big.png", "a long title " * 12)  # wrapped, not cut off
+    assert_png(large)
+    small_height, large_height = imread(path).shape[0], imread(large).shape[0]
+    assert large_height > 1.6 * small_height  # 22 nodes in the input layer against 10
 
 
 def test_reach_sequence_draws_figs_8_to_10(tmp_path):
@@ -70,4 +79,10 @@ def test_fitness_curves_and_reach_errors(tmp_path):
     errors = {"reference": np.geomspace(0.2, 1e-3, 20)[:, None] * rng.uniform(0.5, 2.0, (1, 30)),
               "neat_pa+classical": np.full((20, 30), 0.05)}
     results = {name: {"summary": {"success_rate": 0.5, "median_error_m": 0.001}} for name in errors}
-    assert_png(figures.reach_errors(errors, results, 0.01, tmp_path / "errors.png"))
+    two = figures.reach_errors(errors, results, 0.01, tmp_path / "errors.png")
+    assert_png(two)
+    errors.update({"dls+neat_aa_working": 0.5 * errors["reference"], "neat_pa+neat_aa_working": errors["reference"]})
+    results.update({name: results["reference"] for name in errors})
+    four = figures.reach_errors(errors, results, 0.01, tmp_path / "errors4.png")
+    assert_png(four)  # one panel per combination, three to a row: two rows
+    assert imread(four).shape[0] > 1.6 * imread(two).shape[0]
