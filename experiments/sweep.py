@@ -46,7 +46,7 @@ from experiments import datasets, tasks
 from experiments.stats import mean_ci
 from experiments.config import ConfigError, ExperimentConfig, _join, _neat_table, neat_config, option
 from experiments.figures import _save
-from experiments.runner import arm_params, read_json, write_json
+from experiments.runner import Stopped, arm_params, read_json, write_json
 from jaxneat import NEAT, load_checkpoint, save_checkpoint
 from jaxneat.batch import NEATBatch
 from jaxneat.genome_io import write_atomically
@@ -249,27 +249,40 @@ def evolve(rf, config, task, budget) -> dict:
         states = batch.init([seed for _, seed in plan])
     rf.say(f"[table1] {len(plan)} runs ({len(config.sizes)} sizes x {config.seeds} seeds), "
            f"{sum(size for size, _ in plan)} genomes per generation, {len(batch.devices)} device(s)")
-    nets = None
-    while states[0].generation < config.generations:
-        start = time.perf_counter()
-        states, infos, nets, step_timing = batch.step(states, task.outputs, task.score, grow_from=nets)
-        for key, value in step_timing.items():
-            timing[key] += value
-        timing["wall_s"] += time.perf_counter() - start
+
+    def save(states) -> None:
         generation = states[0].generation
-        best = [info["best_fitness"] for info in infos]
-        rf.say(f"[table1] gen {generation - 1:3d}/{config.generations} | best fitness {min(best):.4f} to {max(best):.4f} "
-               f"over the {len(plan)} runs | eval {1e3 * step_timing['eval_s']:.0f} ms",
-               _progress_line(generation - 1, config.generations, plan, infos, step_timing))
-        if generation == config.generations or generation % config.run.checkpoint_every == 0:
-            folder = f"gen{generation:04d}"
-            for r, state in enumerate(states):
-                save_checkpoint(rf.file("checkpoints", folder, f"run{r:03d}.npz"), state)
-            previous = read_json(latest)["folder"] if latest.exists() else None
-            write_json(latest, {"folder": folder, "generation": generation, "timing": timing})
-            if previous and previous != folder:
-                shutil.rmtree(rf.path / "checkpoints" / previous)
-        budget.tick()
+        folder = f"gen{generation:04d}"
+        for r, state in enumerate(states):
+            save_checkpoint(rf.file("checkpoints", folder, f"run{r:03d}.npz"), state)
+        previous = read_json(latest)["folder"] if latest.exists() else None
+        write_json(latest, {"folder": folder, "generation": generation, "timing": timing})
+        if previous and previous != folder:
+            shutil.rmtree(rf.path / "checkpoints" / previous)
+
+    nets = None
+    saved_generation = states[0].generation
+    try:
+        while states[0].generation < config.generations:
+            start = time.perf_counter()
+            states, infos, nets, step_timing = batch.step(states, task.outputs, task.score, grow_from=nets)
+            for key, value in step_timing.items():
+                timing[key] += value
+            timing["wall_s"] += time.perf_counter() - start
+            generation = states[0].generation
+            best = [info["best_fitness"] for info in infos]
+            rf.say(f"[table1] gen {generation - 1:3d}/{config.generations} | best fitness {min(best):.4f} to "
+                   f"{max(best):.4f} over the {len(plan)} runs | eval {1e3 * step_timing['eval_s']:.0f} ms",
+                   _progress_line(generation - 1, config.generations, plan, infos, step_timing))
+            if generation == config.generations or generation % config.run.checkpoint_every == 0:
+                save(states)
+                saved_generation = generation
+            budget.tick()
+    except KeyboardInterrupt:  # Ctrl-C: keep the generations done (`states` is always a whole generation's)
+        if states[0].generation > saved_generation:
+            save(states)
+        saved = f", saved in checkpoints/{read_json(latest)['folder']}" if latest.exists() else ""
+        raise Stopped(f"in stage evolve at generation {states[0].generation}{saved}") from None
     write_json(rf.file("history.json"), {
         "runs": [{"size": size, "seed": seed, "best_genome_hidden_nodes": state.best_genome.num_hidden,
                   "history": _history_rows(state)} for (size, seed), state in zip(plan, states)]})

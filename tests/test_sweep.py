@@ -132,3 +132,17 @@ def test_a_tiny_table1_run_resumes_bit_for_bit(tmp_path):
     assert (parts / "table1.md").read_text() == (whole / "table1.md").read_text()
     assert (parts / "table1.md").read_text().rstrip() in runner.summary(parts)  # `show` prints the table
     assert sorted(p.name for p in (parts / "checkpoints").iterdir()) == ["gen0004", "latest.json"]
+    # Ctrl-C (a KeyboardInterrupt, here from the progress output) after generation 3: saved, though not due
+    stopped = tmp_path / "stopped"
+    runner.prepare(stopped, config, config_name="tiny", source="test", source_text=TINY)
+
+    def ctrl_c_after_generation_3(line):
+        if line.startswith("[table1] gen   2/"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(runner.Stopped, match=r"^in stage evolve at generation 3, saved in checkpoints/gen0003$"):
+        runner.run(stopped, echo=ctrl_c_after_generation_3)
+    lines = []
+    runner.run(stopped, echo=lines.append)
+    assert "[table1] resumed from checkpoints/gen0003 at generation 3" in lines
+    assert runner.read_json(whole / "history.json") == runner.read_json(stopped / "history.json")
