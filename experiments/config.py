@@ -521,7 +521,7 @@ class _Controller:
 
 @dataclasses.dataclass(frozen=True)
 class PositionAngleControllerConfig(_Controller):
-    enabled: bool = option(True, "train this controller (and evaluate the combinations that use it)")
+    enabled: bool = option(True, "the controller can be used: trained if an evaluated combination needs it")
     features: PositionAngleFeaturesConfig = option(
         PositionAngleFeaturesConfig(target_frames=tasks.PA_TARGET_FRAMES), "input/output scaling")
     neat: dict = option(_neat_table(150, tasks.PA_NEAT_OVERRIDES), "jaxneat.NEATConfig options (any key of the "
@@ -541,7 +541,7 @@ class PositionAngleControllerConfig(_Controller):
 
 @dataclasses.dataclass(frozen=True)
 class AngleActivationControllerConfig(_Controller):
-    enabled: bool = option(True, "train this controller (and evaluate the combinations that use it)")
+    enabled: bool = option(True, "the controller can be used: trained if an evaluated combination needs it")
     features: AngleActivationFeaturesConfig = option(
         AngleActivationFeaturesConfig(inputs=tasks.AA_INPUTS), "input/output scaling")
     neat: dict = option(_neat_table(100, tasks.AA_NEAT_OVERRIDES), "jaxneat.NEATConfig options (as for "
