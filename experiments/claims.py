@@ -1,4 +1,4 @@
-"""Kind "claims" (issue 6): the paper's "not enough data" claim measured, and gradient refinement of NEAT.
+"""Kind "claims": the paper's "not enough data" claim measured, and gradient refinement of NEAT.
 
 The paper (section III.E) says fixed-topology networks "behave badly when there is not enough data" while
 NEAT networks "perform pretty well", without measuring either. This experiment measures it:
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import io
 import time
 
 import jax.numpy as jnp
@@ -48,7 +47,7 @@ from experiments.config import ConfigError, ExperimentConfig, neat_config, optio
 from experiments.figures import _save
 from experiments.runner import RunFolder
 from jaxneat import NEAT, Population, compile_networks, load_genome, save_genome
-from jaxneat.genome_io import write_atomically
+from jaxneat.genome_io import save_npz, write_atomically
 from jaxneat.refine import refine_genome, regression_refinement
 from jaxneat.report import Reporter
 
@@ -343,12 +342,6 @@ def claims_stage(rf: RunFolder, config: ClaimsConfig, p, cache, name: str, budge
     return {}
 
 
-def _save_npz(path, **arrays):
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    write_atomically(path, buffer.getvalue())
-
-
 def refinement_stage(rf: RunFolder, config: ClaimsConfig, p, cache, name: str, budget) -> dict:
     r = config.refinement
     data = load_set(name, config, p, cache)
@@ -371,7 +364,7 @@ def refinement_stage(rf: RunFolder, config: ClaimsConfig, p, cache, name: str, b
         idx = np.stack([np.arange(len(data.x))] * len(seeds))
         result, m = run_mlps(config.mlp, hidden, data.x[idx], data.y[idx], data.x_test, data.y_test, seeds)
         mlps[hidden] = {**m, **_summary(m)}
-        _save_npz(rf.file("controllers", f"{name}.mlp.{hidden}.npz"),
+        save_npz(rf.file("controllers", f"{name}.mlp.{hidden}.npz"),
                   **{f"layer{i}_{k}": np.asarray(a) for i, layer in enumerate(result.params)
                      for k, a in zip("wb", layer)})
         rf.say(f"[refinement {name}] MLP {hidden}: held-out {mlps[hidden]['test_fitness']['mean']:.4f}")

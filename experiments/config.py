@@ -12,7 +12,7 @@ the function that runs it ("module:function", imported on use). To add a kind: w
 dataclass deriving from `ExperimentConfig`, with `option` fields) and its runner `run(folder, config,
 progress)`, and add one line to `EXPERIMENTS`. `key_table(kind)` documents every key (docs/configuration.md).
 
-Kind "reach" (issue 4): build the training sets, evolve the Position-Angle network and the Angle-Activation
+Kind "reach": build the training sets, evolve the Position-Angle network and the Angle-Activation
 network(s) with NEAT (a schedule of fitness stages each), evaluate closed-loop reaching on held-out targets
 for every listed controller combination, draw the figures. Its defaults are the quick settings
 (`experiments/configs/quick.toml`): an empty config runs the working design end to end in a few minutes.

@@ -54,9 +54,7 @@ import functools
 import itertools
 import json
 import math
-import os
 import pathlib
-import tempfile
 from typing import NamedTuple
 
 import jax
@@ -67,6 +65,7 @@ import jaxarm
 from experiments import reference
 from experiments.control import observe, run_reaches
 from experiments.features import AA_INPUT_BLOCKS, BLOCK_SIZES, PAPER_AA_INPUTS, block_columns
+from jaxneat.genome_io import save_npz, write_atomically
 
 FORMAT_VERSION = 1
 
@@ -110,8 +109,8 @@ class Dataset(NamedTuple):
         text = json.dumps(self.meta, indent=1, sort_keys=True, allow_nan=False)
         npz, meta = base.with_suffix(".npz"), base.with_suffix(".json")
         npz.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write(npz, lambda f: np.savez(f, inputs=self.inputs, targets=self.targets))
-        _atomic_write(meta, lambda f: f.write(text.encode()))
+        save_npz(npz, inputs=self.inputs, targets=self.targets)
+        write_atomically(meta, text.encode())
         return npz, meta
 
     @staticmethod
@@ -129,19 +128,6 @@ class Dataset(NamedTuple):
 def _base(path):
     path = pathlib.Path(path)
     return path.with_suffix("") if path.suffix in (".npz", ".json") else path
-
-
-def _atomic_write(path, write):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def _check(dataset):

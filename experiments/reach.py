@@ -1,6 +1,6 @@
 """Reach metrics of closed-loop runs (`experiments.control.Trajectory`) and the held-out target set.
 
-Per target (issue 4, section 1): final_error_m (hand-target distance after the last control step),
+Per target: final_error_m (hand-target distance after the last control step),
 min_error_m (the smallest distance after any step), final_speed_mps (hand speed after the last step),
 steps_to_1cm (the first control step, counted from 1, after which the distance is below the tolerance;
 null if it never is) and success: **held**, i.e. below the tolerance (1 cm) after each of the last

@@ -31,7 +31,6 @@ of different stages are not comparable; the controller is the best genome of its
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import pathlib
@@ -43,7 +42,7 @@ from collections.abc import Callable
 import numpy as np
 
 from experiments import config as config_schema
-from jaxneat.genome_io import write_atomically
+from jaxneat.genome_io import save_npz, write_atomically
 from jaxneat.report import counted
 
 FORMAT = "experiments-metrics"
@@ -182,7 +181,9 @@ class RunFolder:
 
 
 def config_as_run(folder) -> object:
-    """The validated config a run folder was run with."""
+    """The validated config a run folder was run with (``RunError`` for a folder that is not a run)."""
+    if not (pathlib.Path(folder) / CONFIG_AS_RUN).exists():
+        raise RunError(f"{folder}: no {CONFIG_AS_RUN} (not a run folder)")
     return config_schema.parse(read_json(pathlib.Path(folder) / CONFIG_AS_RUN))
 
 
@@ -534,12 +535,6 @@ def controller_metrics(rf: RunFolder, name: str, controller) -> dict:
     }
 
 
-def _save_npz(path, **arrays) -> None:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    write_atomically(path, buffer.getvalue())
-
-
 def evaluation_targets(rf: RunFolder, config, p):
     """(held-out targets (n, 2), start postures (k, 3)): targets at least min_distance_m from every training
     target (the Position-Angle set's and the closed-loop reaches')."""
@@ -588,7 +583,7 @@ def evaluate(rf: RunFolder, config, p) -> dict:
         traj = type(traj)(*(np.asarray(field) for field in traj))
         figure_reach = type(traj)(*(field[:, -1] for field in traj))
         traj = type(traj)(*(field[:, held_out] for field in traj))
-        _save_npz(rf.file("evaluation", f"{combination}.npz"), error_m=traj.error_m, speed_mps=traj.speed_mps,
+        save_npz(rf.file("evaluation", f"{combination}.npz"), error_m=traj.error_m, speed_mps=traj.speed_mps,
                   figure_theta=np.concatenate([theta[-1:], figure_reach.theta]),
                   figure_activation=np.concatenate([np.zeros((1, 9)), figure_reach.activation]))
         try:
@@ -679,7 +674,7 @@ def draw_figures(rf: RunFolder, config, p) -> dict:
 
 
 def run_reach(rf: RunFolder, config, budget) -> None:
-    """The "reach" experiment (issue 4): every stage, in order (module docstring)."""
+    """The "reach" experiment: every stage, in order (module docstring)."""
     p = arm_params(config)
     rf.metrics.setdefault("datasets", {})
     rf.metrics.setdefault("controllers", {})
@@ -729,8 +724,6 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
     import jaxarm
     from experiments import control, reach
 
-    if not (pathlib.Path(folder) / CONFIG_AS_RUN).exists():
-        raise RunError(f"{folder}: no {CONFIG_AS_RUN} (not a run folder)")
     config = config_as_run(folder)
     ev = config.evaluation
     steps = ev.steps if steps is None else steps

@@ -345,7 +345,7 @@ def draw_figures(rf, config) -> dict:
 
 
 def run_table1(rf, config, budget) -> None:
-    """The "table1" experiment (issue 5): dataset, batched evolution, table, figures (module docstring)."""
+    """The "table1" experiment: dataset, batched evolution, table, figures (module docstring)."""
     def build():
         dataset = datasets.position_activation(arm_params(config), **dataclasses.asdict(config.dataset))
         npz, _ = dataset.save(rf.file("datasets", "position_activation"))

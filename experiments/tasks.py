@@ -17,8 +17,8 @@ call, and reports its components per genome.
   at 1 cm 0.5. A diverged (non-finite) reach costs cap_m / tolerance_m and is counted.
   Components: mean_final_error_m, held_fraction (below tolerance over the last H steps), nonfinite.
 
-Recommended settings (what makes NEAT reach the goals; `experiments/studies/neat_reach.py` runs them and its
-docstring has the measured numbers):
+Recommended settings (what makes NEAT reach the goals; `python -m experiments run quick` and `paper` run them,
+docs/results.md has the measured numbers):
 
 - Position-Angle: `datasets.position_angle_paper` (31 targets x 200 steps, noise 1 deg, clean DLS labels),
   `pa_features` (theta and the target offset seen from the three links: the Jacobian-transpose step is linear
@@ -56,7 +56,7 @@ from jaxneat.network import population_loss
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Recommended settings (experiments/studies/neat_reach.py measures them; the numbers are in its output)
+# Recommended settings (the quick and paper configs run them; docs/results.md has the numbers)
 # ---------------------------------------------------------------------------------------------------------
 
 # Position-Angle: the paper's set, the target offset seen from the three links (the Jacobian-transpose step is

@@ -8,14 +8,13 @@ Resuming is exact: a run of 2N generations equals N generations, a checkpoint, a
 
 from __future__ import annotations
 
-import io
 import json
 
 import numpy as np
 
 from jaxneat.config import NEATConfig
 from jaxneat.genome import FIELD_DTYPES, Genome, Population
-from jaxneat.genome_io import write_atomically
+from jaxneat.genome_io import save_npz
 from jaxneat.innovation import InnovationRecord
 from jaxneat.neat import NEATState
 from jaxneat.species import SpeciesSet
@@ -48,9 +47,7 @@ def save_checkpoint(path, state: NEATState) -> None:
         "history": list(state.history),
     }
     arrays["meta"] = np.array(json.dumps(meta))
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    write_atomically(path, buffer.getvalue())
+    save_npz(path, **arrays)
 
 
 def load_checkpoint(path) -> NEATState:

@@ -3,6 +3,7 @@ so the file can be read without this package."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
@@ -91,6 +92,13 @@ def save_genome(path, genome: Genome, recurrent: bool = False) -> None:
 def load_genome(path) -> Genome:
     with open(path) as f:
         return genome_from_dict(json.load(f))
+
+
+def save_npz(path, **arrays) -> None:
+    """``np.savez`` of ``arrays`` to ``path``, atomically (nothing pickled: plain arrays only)."""
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    write_atomically(path, buffer.getvalue())
 
 
 def write_atomically(path, data: bytes) -> None:

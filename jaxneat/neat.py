@@ -101,10 +101,6 @@ class NEAT:
         pop.conn_weight[:, :n_conns] = sample_initial(c, "weight", rng, (size, n_conns))
         return pop
 
-    def ask(self, state: NEATState) -> Population:
-        """The population to evaluate (host arrays), e.g. to batch several runs into one evaluation."""
-        return state.population
-
     @property
     def depth_capacity(self) -> int | None:
         """The config's ``depth_capacity`` (None: automatic)."""
