@@ -331,7 +331,6 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     C = population.conn_in.shape[1]
     n_in, n_bias, n_out = layout = _fixed_layout(population)
     n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
-    K = N - n_src
     reserve = reserved_sizes(population, depth_capacity, layout)
     fed = _fed(population)
     activations_used = _resolve_activations(population, fed, activations)
