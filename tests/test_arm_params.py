@@ -81,7 +81,7 @@ def test_bad_arguments_raise_clear_errors():
 
 def test_params_are_a_pytree_with_static_structure(p64):
     leaves, treedef = jax.tree.flatten(p64)
-    assert len(leaves) == 20 and all(isinstance(leaf, jax.Array) for leaf in leaves)
+    assert len(leaves) == 21 and all(isinstance(leaf, jax.Array) for leaf in leaves)
     rebuilt = jax.tree.unflatten(treedef, leaves)
     assert rebuilt.origin_bodies == p64.origin_bodies and rebuilt.substeps == 50
     doubled = jax.jit(lambda p: jax.tree.map(lambda x: 2 * x, p))(p64)
