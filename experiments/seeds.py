@@ -62,7 +62,8 @@ def run_reach(rf: runner.RunFolder, config, budget) -> None:
     rf.metrics["reach_over_seeds"] = over_seeds(per_seed, config.evaluation.combinations)
     table = seeds_table(rf.metrics["reach_over_seeds"], per_seed)
     write_atomically(rf.file(TABLE), table.encode())
-    rf.metrics["seeds_wall_s"] = sum(row["wall_s"] for row in per_seed)
+    # The seeds' own stages, all sessions: the run folder's wall time (metrics.json wall_s) counts them.
+    rf.metrics["stages"]["seeds"] = {"wall_s": sum(row["wall_s"] for row in per_seed)}
     rf.save()
     rf.say(f"reach over {len(per_seed)} seeds (mean ± 95 % t interval):\n{table}")
 
