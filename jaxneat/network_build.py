@@ -247,8 +247,10 @@ def _rank_in_groups(group: np.ndarray, key: np.ndarray | None = None) -> np.ndar
     return rank
 
 
-def _resolve_activations(population: Population, fed: np.ndarray,
-                         activations: Sequence[int | str] | None) -> tuple[int, ...]:
+def resolve_activations(population: Population, fed: np.ndarray,
+                        activations: Sequence[int | str] | None) -> tuple[int, ...]:
+    """The activation table indices compiled code must handle (default all), checked against those the
+    computed nodes ``fed`` (P, N) use: a ``ValueError`` names a node outside the table or the set."""
     used = np.unique(population.node_activation[fed]).astype(int)
     bad = used[(used < 0) | (used >= len(ACTIVATION_FUNCTIONS))]
     if bad.size:
@@ -333,7 +335,7 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
     reserve = reserved_sizes(population, depth_capacity, layout)
     fed = _fed(population)
-    activations_used = _resolve_activations(population, fed, activations)
+    activations_used = resolve_activations(population, fed, activations)
 
     active, in_slot, out_slot, depth = _topology(population, fed, n_src)
 

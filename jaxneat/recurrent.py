@@ -30,9 +30,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxneat.activations import ACTIVATION_NAMES, activation_index, apply_activation
+from jaxneat.activations import apply_activation
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
 from jaxneat.graph import node_slots
+from jaxneat.network_build import resolve_activations
 
 __all__ = ["RecurrentNetworks", "compile_recurrent", "recurrent_state", "recurrent_step", "recurrent_step_one"]
 
@@ -91,7 +92,7 @@ def compile_recurrent(population: Population, activations: Sequence[int | str] |
         raise ValueError(f"genome {bad[0] if bad.size else 0}: the first node slots must hold the inputs, the "
                          "optional bias node and the outputs, in that order, in every genome")
     computed = valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
-    chosen = _activation_set(population, computed, activations)
+    chosen = resolve_activations(population, computed, activations)
     active = population.conn_valid & population.conn_enabled
     src, src_found = node_slots(population.node_id, valid, population.conn_in)
     dst, dst_found = node_slots(population.node_id, valid, population.conn_out)
@@ -115,19 +116,6 @@ def compile_recurrent(population: Population, activations: Sequence[int | str] |
     )
     return RecurrentNetworks(**jax.device_put(arrays), num_inputs=n_in, has_bias=has_bias, num_outputs=n_out,
                              activations=chosen)
-
-
-def _activation_set(population: Population, computed: np.ndarray,
-                    activations: Sequence[int | str] | None) -> tuple[int, ...]:
-    if activations is None:
-        return tuple(range(len(ACTIVATION_NAMES)))
-    chosen = tuple(sorted({activation_index(a) if isinstance(a, str) else int(a) for a in activations}))
-    outside = computed & ~np.isin(population.node_activation, chosen)
-    if outside.any():
-        p, n = np.argwhere(outside)[0]
-        raise ValueError(f"genome {p}: node slot {n} uses activation index {population.node_activation[p, n]}, "
-                         f"which is not in activations={[ACTIVATION_NAMES[a] for a in chosen]}")
-    return chosen
 
 
 def recurrent_state(nets: RecurrentNetworks, batch_shape: tuple[int, ...] = ()) -> jax.Array:
