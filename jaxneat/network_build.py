@@ -149,7 +149,7 @@ class Networks:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _fixed_layout(population: Population) -> tuple[int, int, int]:
+def fixed_layout(population: Population) -> tuple[int, int, int]:
     """(num_inputs, num_bias, num_outputs) from the fixed node slots; checks every genome agrees."""
     kinds = population.node_kind[0]
     valid = population.node_valid[0]
@@ -292,15 +292,15 @@ def node_depths(population: Population) -> np.ndarray:
     """(P, N) depth of every node: 0 for inputs, the bias node and empty slots; for the others 1 + the
     deepest node feeding them through an enabled connection (1 if none does). The deepest genome has
     ``node_depths(population).max()`` layers; ``ValueError`` for a cycle, as ``compile_networks``."""
-    n_in, n_bias, _ = _fixed_layout(population)
+    n_in, n_bias, _ = fixed_layout(population)
     return _topology(population, _fed(population), n_in + n_bias)[3]
 
 
 def reserved_sizes(population: Population, depth_capacity: int | None = None,
                    layout: tuple[int, int, int] | None = None) -> ListSizes:
     """The list sizes reserved for ``population`` (``list_capacities`` of its size and capacities) with
-    ``depth_capacity`` (default: ``default_depth_capacity``); ``layout``: its ``_fixed_layout`` if known."""
-    n_in, n_bias, n_out = _fixed_layout(population) if layout is None else layout
+    ``depth_capacity`` (default: ``default_depth_capacity``); ``layout``: its ``fixed_layout`` if known."""
+    n_in, n_bias, n_out = fixed_layout(population) if layout is None else layout
     n_fixed = n_in + n_bias + n_out
     N = population.node_capacity
     depth_capacity = default_depth_capacity(N, n_fixed) if depth_capacity is None else int(depth_capacity)
@@ -331,7 +331,7 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     """
     P, N = population.node_id.shape
     C = population.conn_in.shape[1]
-    n_in, n_bias, n_out = layout = _fixed_layout(population)
+    n_in, n_bias, n_out = layout = fixed_layout(population)
     n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
     reserve = reserved_sizes(population, depth_capacity, layout)
     fed = _fed(population)

@@ -31,9 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxneat.activations import apply_activation
-from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
+from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Population
 from jaxneat.graph import node_slots
-from jaxneat.network_build import resolve_activations
+from jaxneat.network_build import fixed_layout, resolve_activations
 
 __all__ = ["RecurrentNetworks", "compile_recurrent", "recurrent_state", "recurrent_step", "recurrent_step_one"]
 
@@ -82,15 +82,8 @@ def compile_recurrent(population: Population, activations: Sequence[int | str] |
     generations. A node using an activation outside the set is a ``ValueError`` naming the genome.
     """
     kind, valid = population.node_kind, population.node_valid
-    n_in = int(np.sum(valid[0] & (kind[0] == NODE_INPUT)))
-    has_bias = bool(np.any(valid[0] & (kind[0] == NODE_BIAS)))
-    n_out = int(np.sum(valid[0] & (kind[0] == NODE_OUTPUT)))
-    n_fixed = n_in + int(has_bias) + n_out
-    expected = np.r_[np.full(n_in, NODE_INPUT), np.full(int(has_bias), NODE_BIAS), np.full(n_out, NODE_OUTPUT)]
-    bad = np.flatnonzero(np.any(kind[:, :n_fixed] != expected, axis=1) | ~valid[:, :n_fixed].all(axis=1))
-    if n_in == 0 or n_out == 0 or bad.size:
-        raise ValueError(f"genome {bad[0] if bad.size else 0}: the first node slots must hold the inputs, the "
-                         "optional bias node and the outputs, in that order, in every genome")
+    n_in, n_bias, n_out = fixed_layout(population)
+    has_bias = bool(n_bias)
     computed = valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
     chosen = resolve_activations(population, computed, activations)
     active = population.conn_valid & population.conn_enabled
