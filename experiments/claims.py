@@ -21,7 +21,7 @@ NEAT networks "perform pretty well", without measuring either. This experiment m
    trained on the same full pools (for the closed-loop check). A Baldwinian run's controller is its
    champion refined once more (the network its fitness was measured on).
 3. Reach (stage `reach`): every controller of stage 2 in the same control loop (`experiments.control`,
-   MSAP) on held-out targets (`experiments.reach.held_out_targets`, disjoint from the Position-Angle
+   MSAP) on held-out targets (`experiments.reach_metrics.held_out_targets`, disjoint from the Position-Angle
    training targets), from rest at the reference posture: Position-Angle networks with the classical
    Angle-Activation stage, Angle-Activation networks with the damped least-squares Position-Angle stage,
    and the reference pair. Success = held below 1 cm over the last 10 steps; median final error.
@@ -42,7 +42,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import jaxarm
-from experiments import baselines, control, datasets, features, reach, reference, stats, tasks
+from experiments import baselines, control, datasets, features, reach_metrics, reference, stats, tasks
 from experiments.config import ConfigError, ExperimentConfig, neat_config, option
 from experiments.figures import _save
 from experiments.runner import RunFolder
@@ -393,8 +393,8 @@ def _reach_rows(traj, targets):
     """Per member of a population trajectory (T, P, n): {success_rate, median_error_m, diverged}."""
     error = np.asarray(traj.error_m, np.float64)
     finite = np.all(np.isfinite(error), axis=0)  # (P, n)
-    held = np.all(np.where(np.isfinite(error[-reach.HOLD_STEPS:]), error[-reach.HOLD_STEPS:], np.inf)
-                  < reach.TOLERANCE_M, axis=0)
+    held = np.all(np.where(np.isfinite(error[-reach_metrics.HOLD_STEPS:]), error[-reach_metrics.HOLD_STEPS:], np.inf)
+                  < reach_metrics.TOLERANCE_M, axis=0)
     final = np.where(finite, error[-1], np.inf)
     return [{"success_rate": float(held[i].mean()), "median_error_m": float(np.median(final[i])),
              "diverged": int((~finite[i]).sum())} for i in range(error.shape[1])]
@@ -409,14 +409,14 @@ def _aggregate(rows):
 def reach_stage(rf: RunFolder, config: ClaimsConfig, p, cache) -> dict:
     rc, r = config.reach, config.refinement
     pa_data = load_set("position_angle", config, p, cache)
-    targets = reach.held_out_targets(p, rc.n_targets, rc.seed, exclude=np.asarray(pa_data.extra["targets_m"]))
+    targets = reach_metrics.held_out_targets(p, rc.n_targets, rc.seed, exclude=np.asarray(pa_data.extra["targets_m"]))
     start = jaxarm.rest_state(p)
     run = functools.partial(control.run_reaches_population, p, start_state=start, targets=targets, steps=rc.steps,
                             epsilon_m=rc.epsilon_m)
     out = {}
     dls, classical = reference.dls_policy(p), reference.classical_policy(p)
     traj = control.run_reaches(p, dls, classical, start, targets, rc.steps, rc.epsilon_m)
-    out["reference"] = reach.reach_metrics(traj, targets)["summary"]
+    out["reference"] = reach_metrics.reach_metrics(traj, targets)["summary"]
     for name in r.sets:
         data = load_set(name, config, p, cache)
         is_pa = name == "position_angle"
@@ -444,7 +444,7 @@ def reach_stage(rf: RunFolder, config: ClaimsConfig, p, cache) -> dict:
             rf.say(f"[reach] {key:55s} held {100 * s['success_rate']['mean']:5.1f} % median "
                    f"{1e3 * s['median_error_m']['mean']:7.2f} mm (diverged reaches {s['diverged']})")
     rf.metrics["reach"] = {"n_targets": rc.n_targets, "steps": rc.steps, "epsilon_m": rc.epsilon_m,
-                           "hold_steps": reach.HOLD_STEPS, "tolerance_m": reach.TOLERANCE_M, "results": out}
+                           "hold_steps": reach_metrics.HOLD_STEPS, "tolerance_m": reach_metrics.TOLERANCE_M, "results": out}
     return {}
 
 

@@ -714,7 +714,7 @@ class ReachConfig(ExperimentConfig):
 EXPERIMENTS = {
     "reach": ("experiments.config:ReachConfig", "experiments.seeds:run_reach"),
     "claims": ("experiments.claims:ClaimsConfig", "experiments.claims:run_claims"),
-    "table1": ("experiments.sweep:Table1Config", "experiments.sweep:run_table1"),
+    "table1": ("experiments.table1:Table1Config", "experiments.table1:run_table1"),
 }
 
 

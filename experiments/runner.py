@@ -538,15 +538,15 @@ def controller_metrics(rf: RunFolder, name: str, controller) -> dict:
 def evaluation_targets(rf: RunFolder, config, p):
     """(held-out targets (n, 2), start postures (k, 3)): targets at least min_distance_m from every training
     target (the Position-Angle set's and the closed-loop reaches')."""
-    from experiments import reach
+    from experiments import reach_metrics
 
     ev = config.evaluation
     exclude = [np.asarray(_dataset(rf, "position_angle").meta["params"]["targets_m"], np.float64).reshape(-1, 2)]
     if (rf.path / "datasets" / "closed_loop_reaches.npz").exists():
         exclude.append(np.asarray(_dataset(rf, "closed_loop_reaches").targets, np.float64))
-    targets = reach.held_out_targets(p, ev.n_targets, ev.seed, np.concatenate(exclude), ev.min_distance_m,
+    targets = reach_metrics.held_out_targets(p, ev.n_targets, ev.seed, np.concatenate(exclude), ev.min_distance_m,
                                      ev.range_fraction)
-    starts = reach.start_postures(p, ev.n_starts, ev.starts_seed, ev.range_fraction)
+    starts = reach_metrics.start_postures(p, ev.n_starts, ev.starts_seed, ev.range_fraction)
     return np.asarray(targets), np.asarray(starts)
 
 
@@ -564,7 +564,7 @@ def evaluate(rf: RunFolder, config, p) -> dict:
     import jax.numpy as jnp
 
     import jaxarm
-    from experiments import control, reach
+    from experiments import control, reach_metrics
 
     ev = config.evaluation
     targets, starts = evaluation_targets(rf, config, p)
@@ -587,8 +587,8 @@ def evaluate(rf: RunFolder, config, p) -> dict:
                   figure_theta=np.concatenate([theta[-1:], figure_reach.theta]),
                   figure_activation=np.concatenate([np.zeros((1, 9)), figure_reach.activation]))
         try:
-            metrics = reach.reach_metrics(traj, all_targets[held_out], ev.hold_steps, ev.tolerance_m)
-            diagnostics = reach.reach_diagnostics(traj, all_targets[held_out], ev.hold_steps, ev.tolerance_m)
+            metrics = reach_metrics.reach_metrics(traj, all_targets[held_out], ev.hold_steps, ev.tolerance_m)
+            diagnostics = reach_metrics.reach_diagnostics(traj, all_targets[held_out], ev.hold_steps, ev.tolerance_m)
         except ValueError as error:  # a diverged simulation: reported, the other combinations still run
             results[combination] = {"error": str(error), "wall_s": time.perf_counter() - begin}
             rf.say(f"[evaluate] {combination}: {error}")
@@ -722,7 +722,7 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
     import jax.numpy as jnp
 
     import jaxarm
-    from experiments import control, reach
+    from experiments import control, reach_metrics
 
     config = config_as_run(folder)
     ev = config.evaluation
@@ -732,15 +732,15 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
     pa, aa = config_schema.combination_parts(combination)
     p = arm_params(config)
     targets = np.asarray(targets, np.float64).reshape(-1, 2)
-    reachable = reach.reachable(p, targets)
+    reachable = reach_metrics.reachable(p, targets)
     if not reachable.any():
         raise RunError(f"none of the {len(targets)} targets is within the arm's reach (no posture inside the joint "
-                       f"limits puts the hand within {1e3 * reach.REACHABLE_TOLERANCE_M:g} mm of it)")
+                       f"limits puts the hand within {1e3 * reach_metrics.REACHABLE_TOLERANCE_M:g} mm of it)")
     traj = control.run_reaches(p, policy(folder, config, p, pa), policy(folder, config, p, aa),
                                jaxarm.rest_state(p), jnp.asarray(targets, p.dtype), steps, ev.epsilon_m)
-    metrics = reach.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m, reachable)
+    metrics = reach_metrics.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m, reachable)
     return {"run": str(folder), "controller": combination, "steps": steps, "hold_steps": ev.hold_steps,
-            "tolerance_m": ev.tolerance_m, "reachable_tolerance_m": reach.REACHABLE_TOLERANCE_M,
+            "tolerance_m": ev.tolerance_m, "reachable_tolerance_m": reach_metrics.REACHABLE_TOLERANCE_M,
             "targets": metrics["targets"], "summary": metrics["summary"]}
 
 

@@ -21,7 +21,7 @@ import pathlib
 
 import numpy as np
 
-from experiments import reach, runner, stats
+from experiments import reach_metrics, runner, stats
 from jaxneat.genome_io import write_atomically
 
 SEEDS_DIR = "seeds"
@@ -132,7 +132,7 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
         result = runner.reach_targets(seed_folder(folder, seed), targets, steps, combination)
         per_seed.append({"seed": seed, "targets": result["targets"], "summary": result["summary"]})
     pooled = [{**row, "seed": entry["seed"]} for entry in per_seed for row in entry["targets"]]
-    summary = {**reach.summarise([row for row in pooled if row["reachable"]]),
+    summary = {**reach_metrics.summarise([row for row in pooled if row["reachable"]]),
                "n_unreachable": sum(not row["reachable"] for row in pooled)}
     return {**{k: v for k, v in result.items() if k not in ("targets", "summary")}, "run": str(folder),
             "seeds": list(config.seeds), "targets": pooled, "summary": summary, "per_seed": per_seed}

@@ -71,7 +71,7 @@ def test_distance_to_workspace_matches_a_brute_force_posture_grid():
     hands = np.stack([(lengths * np.cos(phi)).sum(0), (lengths * np.sin(phi)).sum(0)], axis=1)
     reference = np.array([np.linalg.norm(hands - t, axis=1).min() for t in targets])
     # never worse than the grid, up to 1e-5 m: float32 kinematics (about 1e-7 m) and the refinement's fixed 20
-    # steps (a few um short of a minimum on a joint limit), both far below the 1 mm of `experiments.reach`
+    # steps (a few um short of a minimum on a joint limit), both far below the 1 mm of `experiments.reach_metrics`
     assert np.all(distance <= reference + 1e-5)
     assert np.all((posture >= lower - 1e-6) & (posture <= upper + 1e-6))  # inside the limits (float32 rounding)
     attained = np.linalg.norm(np.asarray(jax.vmap(lambda t: ja.endpoint(p, t))(jnp.asarray(posture, p.dtype)))

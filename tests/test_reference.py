@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
-from experiments import control, reach, reference
+from experiments import control, reach_metrics, reference
 
 P = jaxarm.default_params()
 
@@ -72,10 +72,10 @@ def test_classical_activation_produces_the_desired_torque():
 
 
 def test_reference_controller_reaches_and_holds_targets():
-    targets = reach.held_out_targets(P, 4, seed=3)
+    targets = reach_metrics.held_out_targets(P, 4, seed=3)
     pa, aa = reference.reference_controller(P)
     traj = control.run_reaches(P, pa, aa, jaxarm.rest_state(P), targets, steps=30, epsilon_m=0.0)
-    metrics = reach.reach_metrics(traj, targets)
+    metrics = reach_metrics.reach_metrics(traj, targets)
     assert metrics["summary"]["success_rate"] == 1.0
     assert metrics["summary"]["median_error_m"] < 1e-3
     assert np.all(np.asarray(traj.dtheta) <= math.radians(5.0) + 1e-6)

@@ -3,7 +3,7 @@ the same runs one after another (`NEAT` alone, each with its own compile and eva
 on the same machine, printed as a ratio.
 
 Both sides evolve the same (size, seed) runs on the Position-Activation set with the table1 settings
-(`experiments.sweep`) and end in the same states. Every measurement runs in a fresh Python process, so each
+(`experiments.table1`) and end in the same states. Every measurement runs in a fresh Python process, so each
 side pays its own XLA compilations as a user would (the sequential side compiles per population size and
 capacity, the batched one per capacity of the combined population); the sides alternate, and the table
 gives the median over the repeats of the wall time of the evolution (dataset building excluded) and its
@@ -26,7 +26,7 @@ import time
 import jax
 import numpy as np
 
-from experiments import datasets, sweep
+from experiments import datasets, table1
 from experiments.runner import arm_params
 from jaxneat import NEAT
 from jaxneat.batch import NEATBatch
@@ -34,9 +34,9 @@ from jaxneat.batch import NEATBatch
 
 def measure(mode: str, dataset_path: str, sizes, seeds: int, generations: int) -> dict:
     """Seconds of one side: {"wall_s", "compile_s", "eval_s", "reproduction_s", "final_best"}."""
-    config = sweep.Table1Config(sizes=tuple(sizes), seeds=seeds, generations=generations)
-    task = sweep.PositionActivationTask(datasets.Dataset.load(dataset_path))
-    plan = sweep.run_plan(config)
+    config = table1.Table1Config(sizes=tuple(sizes), seeds=seeds, generations=generations)
+    task = table1.PositionActivationTask(datasets.Dataset.load(dataset_path))
+    plan = table1.run_plan(config)
     neats = {size: NEAT(config.neat_config(size)) for size in config.sizes}
     totals = {"compile_s": 0.0, "eval_s": 0.0, "reproduction_s": 0.0}
     start = time.perf_counter()
@@ -83,7 +83,7 @@ def main(argv=None):
         return 0
     with tempfile.TemporaryDirectory() as folder:
         path = pathlib.Path(folder) / "position_activation"
-        datasets.position_activation(arm_params(sweep.Table1Config())).save(path)
+        datasets.position_activation(arm_params(table1.Table1Config())).save(path)
         results = {"batched": [], "sequential": []}
         for repeat in range(args.repeats):
             for mode in ("sequential", "batched") if repeat % 2 else ("batched", "sequential"):

@@ -2,7 +2,7 @@
 
 Grid (docs/reach_design.md §2): natural frequency omega_n in {6, 10, 15, 20} rad/s (Kp = omega_n^2), damping ratio
 zeta in {0.7, 1, 1.5} (Kd = 2 zeta omega_n), activation floor in {0, 0.05}; 20 tuning targets
-(`experiments.reach.held_out_targets`, seed 999) reached from rest at the reference posture, 60 steps, MSAP
+(`experiments.reach_metrics.held_out_targets`, seed 999) reached from rest at the reference posture, 60 steps, MSAP
 epsilon 2 mm and 0. Prints one line per setting, sorted by (held success, -median final error).
 
 Run: ``python -m experiments.studies.tune_reference``. The gains are traced, so the loop compiles once.
@@ -18,12 +18,12 @@ omega_n = 15, zeta = 0.7, floor 0.
 import itertools
 
 import jaxarm
-from experiments import control, reach, reference
+from experiments import control, reach_metrics, reference
 
 
 def main():
     p = jaxarm.default_params()
-    targets = reach.held_out_targets(p, 20, seed=999)
+    targets = reach_metrics.held_out_targets(p, 20, seed=999)
     start = jaxarm.rest_state(p)
     rows = []
     for omega_n, zeta, floor in itertools.product((6.0, 10.0, 15.0, 20.0), (0.7, 1.0, 1.5), (0.0, 0.05)):
@@ -31,8 +31,8 @@ def main():
         pa, aa = reference.reference_controller(p, gains)
         for epsilon_m in (0.002, 0.0):
             traj = control.run_reaches(p, pa, aa, start, targets, 60, epsilon_m)
-            summary = reach.reach_metrics(traj, targets)["summary"]
-            extra = reach.reach_diagnostics(traj, targets)
+            summary = reach_metrics.reach_metrics(traj, targets)["summary"]
+            extra = reach_metrics.reach_diagnostics(traj, targets)
             rows.append((omega_n, zeta, floor, epsilon_m, summary, extra))
     rows.sort(key=lambda r: (r[3], -r[4]["success_rate"], r[4]["median_error_m"]))
     print("omega_n  zeta  floor  eps_mm  held   median_mm  p95_mm  steps_to_1cm  end_speed_mps")

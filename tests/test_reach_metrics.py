@@ -1,4 +1,4 @@
-"""Reach metrics (experiments.reach) on hand-made trajectories, and the held-out target set."""
+"""Reach metrics (experiments.reach_metrics) on hand-made trajectories, and the held-out target set."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxarm
-from experiments import reach
+from experiments import reach_metrics
 from experiments.control import Trajectory
 
 P = jaxarm.default_params()
@@ -29,7 +29,7 @@ def test_metrics_of_known_trajectories():
     errors = np.stack([settles, oscillates, late, never], axis=1)
     speeds = np.tile([0.0, 0.3, 0.01, 0.0], (T, 1))
     targets = np.array([[0.1, 0.2], [0.0, 0.3], [-0.1, 0.4], [-0.2, 0.5]])
-    metrics = reach.reach_metrics(trajectory(errors, speeds), targets, hold_steps=10)
+    metrics = reach_metrics.reach_metrics(trajectory(errors, speeds), targets, hold_steps=10)
     rows = metrics["targets"]
     assert [r["success"] for r in rows] == [True, False, False, False]
     assert [r["steps_to_1cm"] for r in rows] == [10, 1, 16, None]
@@ -41,10 +41,10 @@ def test_metrics_of_known_trajectories():
         "success_rate": 0.25, "median_error_m": float(np.median(final)), "mean_error_m": float(final.mean()),
         "p95_error_m": float(np.percentile(final, 95)), "n": 4})
     # a 5-step hold counts the late arrival
-    assert reach.reach_metrics(trajectory(errors), targets, hold_steps=5)["summary"]["success_rate"] == 0.5
+    assert reach_metrics.reach_metrics(trajectory(errors), targets, hold_steps=5)["summary"]["success_rate"] == 0.5
     text = json.dumps(metrics, allow_nan=False)
     assert '"steps_to_1cm": null' in text
-    diagnostics = reach.reach_diagnostics(trajectory(errors, speeds), targets, hold_steps=10)
+    diagnostics = reach_metrics.reach_diagnostics(trajectory(errors, speeds), targets, hold_steps=10)
     assert diagnostics["final_success_rate"] == 0.5 and diagnostics["reached_rate"] == 0.75
     assert diagnostics["median_steps_to_1cm"] == 10.0 and diagnostics["max_final_speed_mps"] == pytest.approx(0.3)
     json.dumps(diagnostics, allow_nan=False)
@@ -53,39 +53,39 @@ def test_metrics_of_known_trajectories():
 def test_unreachable_targets_are_flagged_and_left_out_of_the_summary():
     inside = np.asarray(jaxarm.endpoint(P, P.reference_posture_rad), np.float64)
     targets = np.array([inside, [5.0, 5.0], inside + [0.01, 0.0], [-3.0, 0.0], [0.0, 0.0]])
-    assert reach.reachable(P, targets).tolist() == [True, False, True, False, False]  # (0, 0): the shoulder
+    assert reach_metrics.reachable(P, targets).tolist() == [True, False, True, False, False]  # (0, 0): the shoulder
     errors = np.tile([0.002, 6.3, 0.03, 2.3, 0.1], (12, 1))
-    metrics = reach.reach_metrics(trajectory(errors), targets, hold_steps=5,
-                                  reachable=reach.reachable(P, targets))
+    metrics = reach_metrics.reach_metrics(trajectory(errors), targets, hold_steps=5,
+                                  reachable=reach_metrics.reachable(P, targets))
     assert [r["reachable"] for r in metrics["targets"]] == [True, False, True, False, False]
     assert metrics["summary"] == pytest.approx({"success_rate": 0.5, "median_error_m": 0.016, "mean_error_m": 0.016,
                                                 "p95_error_m": 0.002 + 0.95 * 0.028, "n": 2, "n_unreachable": 3})
-    assert "reachable" not in reach.reach_metrics(trajectory(errors), targets)["targets"][0]  # not asked: no flag
+    assert "reachable" not in reach_metrics.reach_metrics(trajectory(errors), targets)["targets"][0]  # not asked: no flag
     with pytest.raises(ValueError, match="none of the 5 targets is reachable"):
-        reach.reach_metrics(trajectory(errors), targets, reachable=np.zeros(5, bool))
+        reach_metrics.reach_metrics(trajectory(errors), targets, reachable=np.zeros(5, bool))
 
 
 def test_bad_trajectories_raise():
     errors = np.full((12, 2), 0.001)
     errors[5, 1] = np.nan
     with pytest.raises(ValueError, match="target 1"):
-        reach.reach_metrics(trajectory(errors), np.zeros((2, 2)))
+        reach_metrics.reach_metrics(trajectory(errors), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="hold_steps"):
-        reach.reach_metrics(trajectory(np.zeros((5, 2))), np.zeros((2, 2)), hold_steps=10)
+        reach_metrics.reach_metrics(trajectory(np.zeros((5, 2))), np.zeros((2, 2)), hold_steps=10)
     with pytest.raises(ValueError, match="targets"):
-        reach.reach_metrics(trajectory(np.zeros((12, 2))), np.zeros((3, 2)))
+        reach_metrics.reach_metrics(trajectory(np.zeros((12, 2))), np.zeros((3, 2)))
 
 
 def test_held_out_targets_are_deterministic_reachable_and_disjoint():
     training, _ = jaxarm.spread_targets(P, 31, 0.7, 0)
-    targets = np.asarray(reach.held_out_targets(P, 40, seed=5, exclude=training, min_distance_m=0.03))
+    targets = np.asarray(reach_metrics.held_out_targets(P, 40, seed=5, exclude=training, min_distance_m=0.03))
     assert targets.shape == (40, 2)
-    np.testing.assert_array_equal(targets, np.asarray(reach.held_out_targets(P, 40, seed=5, exclude=training,
+    np.testing.assert_array_equal(targets, np.asarray(reach_metrics.held_out_targets(P, 40, seed=5, exclude=training,
                                                                              min_distance_m=0.03)))
     distance = np.linalg.norm(targets[:, None] - np.asarray(training)[None], axis=-1)
     assert distance.min() >= 0.03
     reach_m = float(np.sum(np.asarray(P.link_lengths_m)))
     assert np.all(np.linalg.norm(targets, axis=1) < reach_m)
-    assert not np.array_equal(targets, np.asarray(reach.held_out_targets(P, 40, seed=6)))
+    assert not np.array_equal(targets, np.asarray(reach_metrics.held_out_targets(P, 40, seed=6)))
     with pytest.raises(ValueError, match="min_distance_m"):
-        reach.held_out_targets(P, 10, exclude=training, min_distance_m=10.0)
+        reach_metrics.held_out_targets(P, 10, exclude=training, min_distance_m=10.0)

@@ -1,4 +1,4 @@
-"""Table I (experiments.sweep): the statistics against t-table values, the table writer on a synthetic result,
+"""Table I (experiments.table1): the statistics against t-table values, the table writer on a synthetic result,
 a small batched sweep equal to its runs alone (host side exactly, outputs within float32 rounding), the config schema, and a tiny run resumed bit for bit."""
 
 import json
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from experiments import config as schema
-from experiments import runner, stats, sweep
+from experiments import runner, stats, table1
 from experiments.datasets import Dataset
 from jaxneat import NEAT
 from jaxneat.batch import NEATBatch
@@ -42,12 +42,12 @@ def synthetic_history(peak_generation, peak, hidden, generations=10):
 def test_run_summary_and_the_table_writer_on_a_synthetic_result():
     history = synthetic_history(4, 0.8, 3.0)
     history[6]["best_fitness"] = 0.8005  # within the tolerance: the first peak stays at generation 4
-    assert sweep.run_summary(history, 0.001) == {"first_peak_generation": 4, "max_fitness": 0.8005,
+    assert table1.run_summary(history, 0.001) == {"first_peak_generation": 4, "max_fitness": 0.8005,
                                                  "mean_hidden_nodes": 3.9, "best_hidden_nodes": 2}
-    assert sweep.run_summary(history, 0.0)["first_peak_generation"] == 6
-    runs = {50: [sweep.run_summary(synthetic_history(g, p, h), 0.0) for g, p, h in ((2, 0.5, 1.0), (4, 0.7, 3.0))],
-            70: [sweep.run_summary(synthetic_history(5, 0.9, 2.0), 0.0)]}
-    rows = sweep.size_rows(runs)
+    assert table1.run_summary(history, 0.0)["first_peak_generation"] == 6
+    runs = {50: [table1.run_summary(synthetic_history(g, p, h), 0.0) for g, p, h in ((2, 0.5, 1.0), (4, 0.7, 3.0))],
+            70: [table1.run_summary(synthetic_history(5, 0.9, 2.0), 0.0)]}
+    rows = table1.size_rows(runs)
     first = rows[0]
     assert first["size"] == 50 and first["seeds"] == 2
     assert first["max_fitness"]["mean"] == pytest.approx(0.6)
@@ -55,7 +55,7 @@ def test_run_summary_and_the_table_writer_on_a_synthetic_result():
     assert first["first_peak_generation"]["mean"] == 3.0
     assert first["paper"] == {"first_peak_generation": 23, "max_fitness": 0.838, "mean_hidden_nodes": 4.22}
     assert rows[1]["paper"] is None
-    text = sweep.table_markdown(rows, 10, 0.0)
+    text = table1.table_markdown(rows, 10, 0.0)
     lines = [line for line in text.splitlines() if line.startswith("| 50 ") or line.startswith("| 70 ")]
     assert lines[0] == ("| 50 | 2 | 3.0 ± 12.7 | 23 | 0.600 ± 1.271 | 0.838 | 2.90 ± 12.71 | 4.22 | 2.00 ± 0.00 |")
     assert lines[1] == "| 70 | 1 | 5.0 ± n/a | – | 0.900 ± n/a | – | 2.90 ± n/a | – | 2.00 ± n/a |"
@@ -68,9 +68,9 @@ def test_a_small_batched_sweep_equals_its_runs_alone():
     rng = np.random.default_rng(3)
     dataset = Dataset(rng.uniform(-0.5, 0.6, (10, 2)).astype(np.float32),
                       rng.uniform(0.05, 0.2, (10, 9)).astype(np.float32), {})
-    task = sweep.PositionActivationTask(dataset)
-    config = sweep.Table1Config(sizes=(16, 24), seeds=2, generations=3)
-    plan = sweep.run_plan(config)
+    task = table1.PositionActivationTask(dataset)
+    config = table1.Table1Config(sizes=(16, 24), seeds=2, generations=3)
+    plan = table1.run_plan(config)
     assert plan == [(16, 0), (16, 1), (24, 0), (24, 1)]
     neats = [NEAT(config.neat_config(size)) for size, _ in plan]
     batch = NEATBatch(neats)
@@ -93,7 +93,7 @@ def test_a_small_batched_sweep_equals_its_runs_alone():
 
 def test_the_table1_config_is_validated():
     shipped = schema.parse_text((CONFIGS / "table1.toml").read_text())
-    assert isinstance(shipped, sweep.Table1Config)
+    assert isinstance(shipped, table1.Table1Config)
     assert (shipped.sizes, shipped.generations) == ((50, 100, 150, 200, 300, 500), 150) and shipped.seeds >= 10
     with pytest.raises(schema.ConfigError, match=r"^generatons: unknown key \(did you mean generations\?\)"):
         schema.parse({"experiment": "table1", "generatons": 5})
