@@ -37,18 +37,20 @@ def reachability(adj: np.ndarray) -> np.ndarray:
 def has_cycle(num_slots: int, in_slot: np.ndarray, out_slot: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(R,) whether the masked connections of each genome contain a directed cycle.
 
-    Nodes without incoming edges from the remaining nodes are peeled off, level by level; whatever remains
-    lies on or after a cycle. Costs (depth + 1) passes over (R, N, N), not a transitive closure.
+    Kahn's peeling on the edge list of all genomes at once: an edge whose source has no remaining incoming
+    edge is removed, pass after pass; the edges left lie on or after a cycle. Each pass costs O(edges), not
+    O(R N^2), and there are at most depth + 1 passes.
     """
-    adj = adjacency(num_slots, in_slot, out_slot, mask)
-    remaining = adj.any(axis=1) | adj.any(axis=2)
+    rows, cols = np.nonzero(mask)
+    src = rows * num_slots + in_slot[rows, cols]
+    dst = rows * num_slots + out_slot[rows, cols]
     for _ in range(num_slots + 1):
-        fed = (adj & remaining[:, :, None]).any(axis=1)
-        peel = remaining & ~fed
-        if not peel.any():
+        fed = np.bincount(dst, minlength=mask.shape[0] * num_slots)
+        keep = fed[src] > 0
+        if keep.all():
             break
-        remaining &= ~peel
-    return remaining.any(axis=1)
+        rows, src, dst = rows[keep], src[keep], dst[keep]
+    return np.bincount(rows, minlength=mask.shape[0]) > 0
 
 
 def longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_edge: np.ndarray) -> np.ndarray:
