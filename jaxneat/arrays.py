@@ -25,8 +25,8 @@ def lookup(sorted_values: np.ndarray, sorted_valid: np.ndarray, queries: np.ndar
     ``queries`` is (R, M) (row r searches row r), or 1-D together with ``query_rows``. Positions of missing
     queries are clipped into the row and must be masked by ``found``.
     """
-    width = sorted_values.shape[1]
-    keys = row_keys(sorted_values, sorted_valid).ravel()
+    width = max(used_width(sorted_valid), 1)  # valid slots are a prefix: the empty tail holds nothing to find
+    keys = row_keys(sorted_values[:, :width], sorted_valid[:, :width]).ravel()
     if query_rows is None:
         query_rows = np.broadcast_to(np.arange(queries.shape[0])[:, None], queries.shape)
     q = (query_rows.astype(np.int64) << 32) | queries.astype(np.int64)
