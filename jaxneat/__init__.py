@@ -19,7 +19,8 @@ from jaxneat.genome import (
 )
 from jaxneat.genome_io import genome_from_dict, genome_to_dict, load_genome, save_genome
 from jaxneat.innovation import InnovationRecord
-from jaxneat.neat import NEAT, CompleteExtinctionError, NEATState, RunResult, replace_parameters
+from jaxneat.neat import NEAT, CompleteExtinctionError, RunResult
+from jaxneat.state import NEATState, replace_parameters
 from jaxneat.network import (
     Networks, compile_networks, forward, forward_population, population_loss, with_parameters,
 )

@@ -57,3 +57,14 @@ def group_ranks(counts: np.ndarray) -> np.ndarray:
     """0, 1, ..., counts[0]-1, 0, 1, ..., counts[1]-1, ...: the position of each item within its group."""
     starts = np.cumsum(counts) - counts
     return np.arange(int(counts.sum())) - np.repeat(starts, counts)
+
+
+def rank_in_groups(group: np.ndarray, key: np.ndarray | None = None) -> np.ndarray:
+    """0-based rank of each element among the elements of its group (groups in any order), ordered by ``key``
+    (default: position; equal keys by position)."""
+    group = np.asarray(group)
+    order = np.lexsort((np.arange(len(group)) if key is None else key, group))
+    _, counts = np.unique(group[order], return_counts=True)  # group[order] is sorted: counts in that order
+    rank = np.empty(len(group), np.int64)
+    rank[order] = group_ranks(counts)
+    return rank

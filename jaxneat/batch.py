@@ -40,7 +40,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxneat.genome import concatenate
-from jaxneat.neat import NEAT, NEATState
+from jaxneat.neat import NEAT
+from jaxneat.state import NEATState
 from jaxneat.network_build import ListSizes, Networks, compile_networks, default_depth_capacity, list_capacities
 
 AXIS = "genomes"

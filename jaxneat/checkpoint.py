@@ -16,7 +16,7 @@ from jaxneat.config import NEATConfig
 from jaxneat.genome import FIELD_DTYPES, Genome, Population
 from jaxneat.genome_io import save_npz
 from jaxneat.innovation import InnovationRecord
-from jaxneat.neat import NEATState
+from jaxneat.state import NEATState
 from jaxneat.species import SpeciesSet
 
 FORMAT = "jaxneat-checkpoint"

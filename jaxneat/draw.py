@@ -8,6 +8,8 @@ from __future__ import annotations
 import textwrap
 
 import numpy as np
+from matplotlib.figure import Figure  # no pyplot: no global backend or figure state
+from matplotlib.lines import Line2D
 
 from jaxneat.activations import ACTIVATION_NAMES
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Genome
@@ -45,9 +47,6 @@ def draw(genome: Genome, path, title: str | None = None, node_names: dict[int, s
     labels right of them, hidden nodes carry their activation below. A connection's width and opacity grow
     with |weight| and the strongest are drawn on top, so the main paths stand out of a dense network.
     """
-    from matplotlib.figure import Figure  # no pyplot: no global backend or figure state
-    from matplotlib.lines import Line2D
-
     positions = layout(genome)
     node_names = node_names or {}
     layers = max(x for x, _ in positions.values()) + 1

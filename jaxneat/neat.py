@@ -20,7 +20,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from jaxneat import stagnation
+from jaxneat import refine, stagnation
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
 from jaxneat.genome import NODE_OUTPUT, Genome, Population, minimal_population
@@ -28,28 +28,14 @@ from jaxneat.innovation import InnovationRecord
 from jaxneat.mutation import sample_initial
 from jaxneat.network_build import Networks, compile_networks, reserved_sizes
 from jaxneat.recurrent import RecurrentNetworks, compile_recurrent
+from jaxneat.report import StdOutReporter
 from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
 from jaxneat.species import SpeciesSet, speciate, species_champions
+from jaxneat.state import NEATState
 
 
 class CompleteExtinctionError(RuntimeError):
     """Every species stagnated (possible only with ``species_elitism = 0``) and ``reset_on_extinction`` is off."""
-
-
-@dataclasses.dataclass(frozen=True)
-class NEATState:
-    """Everything a run needs to continue: population, species, innovation record, random state, history."""
-
-    config: NEATConfig
-    generation: int  # index of the generation ``population`` belongs to (0 for the initial one)
-    population: Population
-    member_species: np.ndarray  # (P,) species index (into ``species``) of every genome
-    species: SpeciesSet
-    innovation: InnovationRecord
-    compatibility_threshold: float
-    rng_state: dict  # numpy PCG64 bit_generator.state (JSON-serialisable)
-    best_genome: Genome | None  # best genome of all evaluated generations, with its fitness
-    history: tuple[dict, ...]  # one ``info`` dict per ``tell``
 
 
 @dataclasses.dataclass(frozen=True)
@@ -245,9 +231,6 @@ class NEAT:
         ``jaxneat.refine.Refinement`` (the differentiable loss), required exactly when the config's
         ``refine_every`` > 0; the due generations are refined after evaluation (``jaxneat.refine.refine``).
         """
-        from jaxneat import refine  # refine -> neat: imported on use
-        from jaxneat.report import StdOutReporter  # report -> checkpoint -> neat: imported on use
-
         if (refinement is None) != (self.config.refine_every == 0):
             raise ValueError("refine_every: " + ("> 0 needs a refinement (NEAT.run(..., refinement=...))"
                                                  if refinement is None else
@@ -293,27 +276,3 @@ def check_fitness(fitness, size: int) -> np.ndarray:
     if array.shape != (size,):
         raise ValueError(f"fitness: expected shape ({size},) (one value per genome), got {array.shape}")
     return array.astype(np.float64)
-
-
-def replace_parameters(state: NEATState, genomes, conn_weight=None, node_bias=None,
-                       node_response=None) -> NEATState:
-    """A state whose genomes ``genomes`` (indices) carry new parameters, e.g. refined by gradient descent.
-
-    Each given array has shape (len(genomes), C) or (len(genomes), N) in the population's slot order (as the
-    network's parameter arrays are); values in empty slots are ignored. The topology is unchanged.
-    """
-    genomes = np.asarray(genomes)
-    pop = state.population.copy()
-    for name, value, valid in (("conn_weight", conn_weight, pop.conn_valid),
-                               ("node_bias", node_bias, pop.node_valid),
-                               ("node_response", node_response, pop.node_valid)):
-        if value is None:
-            continue
-        value = np.asarray(value, np.float32)
-        target = getattr(pop, name)
-        if value.shape != (genomes.size, target.shape[1]):
-            raise ValueError(f"{name}: expected shape ({genomes.size}, {target.shape[1]}), got {value.shape}")
-        if not np.isfinite(value[valid[genomes]]).all():
-            raise ValueError(f"{name}: non-finite values in valid slots")
-        target[genomes] = np.where(valid[genomes], value, 0.0)
-    return dataclasses.replace(state, population=pop)

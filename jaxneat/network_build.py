@@ -27,7 +27,7 @@ the reserve doubled until it fits; that changes the shapes (one more compile), i
 packed weights) is built inside the traced function, so gradients with respect to those fields map one to
 one onto genome slots, and disabled or empty slots get zero gradient. Swap parameters with
 :func:`with_parameters`; to write them back, put ``np.asarray(nets.conn_weight)`` (and ``node_bias``,
-``node_response``) into the population's arrays of the same name (``jaxneat.neat.replace_parameters`` does so
+``node_response``) into the population's arrays of the same name (``jaxneat.state.replace_parameters`` does so
 for chosen genomes of a run): slots without effect are never changed by a gradient step.
 """
 
@@ -43,7 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxneat.activations import ACTIVATION_FUNCTIONS, ACTIVATION_NAMES, activation_index
-from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
+from jaxneat.arrays import rank_in_groups
+from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population, next_pow2
 from jaxneat.graph import longest_paths
 
 __all__ = ["ListSizes", "Networks", "compile_networks", "default_depth_capacity",
@@ -73,7 +74,7 @@ class ListSizes:
 
     def doubled_until(self, needed: "ListSizes") -> "ListSizes":
         """Each size doubled until it holds ``needed``'s."""
-        grow = lambda size, need: size if need <= size else size << max(0, (-(-need // size) - 1).bit_length())
+        grow = lambda size, need: size if need <= size else size * next_pow2(-(-need // size))
         return ListSizes(*(grow(a, b) for a, b in zip(self.values(), needed.values())))
 
 
@@ -235,18 +236,6 @@ def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src:
     return np.where(is_level, earliest + (latest + 1 - earliest) * f // scale, 0)
 
 
-def _rank_in_groups(group: np.ndarray, key: np.ndarray | None = None) -> np.ndarray:
-    """0-based rank of each element among the elements of its group, ordered by ``key`` (default: position)."""
-    order = np.lexsort((np.arange(len(group)) if key is None else key, group))
-    sorted_group = group[order]
-    starts = np.flatnonzero(np.r_[True, sorted_group[1:] != sorted_group[:-1]])
-    counts = np.diff(np.r_[starts, len(group)])
-    rank_sorted = np.arange(len(group)) - np.repeat(starts, counts)
-    rank = np.empty_like(rank_sorted)
-    rank[order] = rank_sorted
-    return rank
-
-
 def resolve_activations(population: Population, fed: np.ndarray,
                         activations: Sequence[int | str] | None) -> tuple[int, ...]:
     """The activation table indices compiled code must handle (default all), checked against those the
@@ -367,14 +356,14 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
 
     # Value-pool rows of the sources and level nodes; entries of the connections in their lists.
     W, V = sizes.level_width, sizes.level_conn_width
-    l_entry = _rank_in_groups(l_level, key=l_p * N + l_slot)
+    l_entry = rank_in_groups(l_level, key=l_p * N + l_slot)
     node_pool = np.full((P, N), -1, np.int64)
     node_pool[s_p, s_slot] = np.arange(len(s_p))  # np.nonzero is genome-major already
     node_pool[l_p, l_slot] = sizes.sources + l_level * W + l_entry
     conn_level_entry = np.full((P, C), -1, np.int64)
-    conn_level_entry[v_p, v_c] = v_level * V + _rank_in_groups(v_level, key=node_pool[v_p, v_dst])
+    conn_level_entry[v_p, v_c] = v_level * V + rank_in_groups(v_level, key=node_pool[v_p, v_dst])
     conn_final_entry = np.full((P, C), -1, np.int64)
-    conn_final_entry[f_p, f_c] = _rank_in_groups(np.zeros_like(f_p), key=f_p * N + out_slot[f_p, f_c])
+    conn_final_entry[f_p, f_c] = rank_in_groups(np.zeros_like(f_p), key=f_p * N + out_slot[f_p, f_c])
     genome_levels = np.zeros(P, np.int64)
     np.maximum.at(genome_levels, l_p, l_level + 1)
 

@@ -16,7 +16,7 @@ ranges. A genome whose refined fitness is not better than its evaluated one (or 
 parameters and fitness ("rejected").
 
 - ``refine_mode = "lamarckian"``: the refined parameters are written into the population
-  (``jaxneat.neat.replace_parameters``), so offspring inherit them, and the refined fitness is told.
+  (``jaxneat.state.replace_parameters``), so offspring inherit them, and the refined fitness is told.
 - ``refine_mode = "baldwinian"``: the genomes stay as evolved; only their fitness is the refined one
   (fitness of what the genome can learn). ``state.best_genome`` is then an unrefined genome carrying its
   refined fitness: ``refine_genome`` gives the network that fitness belongs to.
@@ -45,8 +45,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxneat.arrays import rank_in_groups
 from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, next_pow2
 from jaxneat.network import Networks, compile_networks, forward, with_parameters
+from jaxneat.state import replace_parameters
 
 MIN_BATCH = 8
 
@@ -88,13 +90,8 @@ def regression_refinement(x, y, weights=None) -> Refinement:
 
 def select(member_species: np.ndarray, fitness: np.ndarray, top: int) -> np.ndarray:
     """Indices of the ``top`` best genomes (by fitness, NaN last) of every species, ascending."""
-    member_species = np.asarray(member_species)
     score = np.where(np.isfinite(fitness), fitness, -np.inf)
-    order = np.lexsort((-score, member_species))  # by species, best first
-    sorted_species = member_species[order]
-    starts = np.flatnonzero(np.r_[True, sorted_species[1:] != sorted_species[:-1]])
-    rank = np.arange(order.size) - np.repeat(starts, np.diff(np.r_[starts, order.size]))
-    return np.sort(order[rank < top])
+    return np.flatnonzero(rank_in_groups(member_species, key=-score) < top)  # rank 0: the species' best
 
 
 def gradient_masks(population: Population, biases: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -157,8 +154,6 @@ def refine(neat, state, fitness, refinement: Refinement, fitness_fn: Callable, n
     ``fitness_fn(nets) -> (P,)`` is the evolution's fitness: it scores ``nets`` (the population's compiled
     networks, as just evaluated; compiled here if None) with the refined parameters swapped in.
     """
-    from jaxneat.neat import replace_parameters  # neat.run calls refine: imported on use
-
     start = time.perf_counter()
     c = neat.config
     fitness = np.array(fitness, np.float64)
