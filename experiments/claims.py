@@ -43,9 +43,10 @@ from matplotlib.figure import Figure
 
 import jaxarm
 from experiments import baselines, control, datasets, features, reach_metrics, reference, stats, tasks
-from experiments.config import ConfigError, ExperimentConfig, neat_config, option
-from experiments.figures import _save
-from experiments.runner import RunFolder
+from experiments.figures import save_png
+from experiments.runfolder import RunFolder
+from experiments.schema import ConfigError, ExperimentConfig, neat_config, option
+from experiments.training import arm_params
 from jaxneat import NEAT, Population, compile_networks, load_genome, save_genome
 from jaxneat.genome_io import save_npz, write_atomically
 from jaxneat.refine import refine_genome, regression_refinement
@@ -237,19 +238,6 @@ def subsets(pool_size: int, n: int, seeds: int) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def mean_ci(values) -> dict:
-    """{mean, ci95 (half-width, Student t), std, n} of finite values (non-finite ones counted apart)."""
-    values = np.asarray(values, np.float64)
-    finite = values[np.isfinite(values)]
-    n = finite.size
-    out = {"n": int(n), "nonfinite": int(values.size - n)}
-    if n == 0:
-        return {**out, "mean": None, "ci95": None, "std": None}
-    s = stats.mean_ci(finite)
-    return {**out, "mean": float(s["mean"]), "ci95": float(s["ci"]) if n > 1 else None,
-            "std": float(s["std"]) if n > 1 else 0.0}
-
-
 class _Ticks(Reporter):
     def __init__(self, budget):
         self.budget = budget
@@ -305,7 +293,7 @@ def run_mlps(mlp: ClaimsMLPConfig, hidden: str, x_subsets, y_subsets, x_test, y_
 
 def _summary(rows: dict) -> dict:
     """Per-seed lists -> mean / CI entries."""
-    return {key: mean_ci(rows[key]) for key in ("train_fitness", "test_fitness")}
+    return {key: stats.finite_mean_ci(rows[key]) for key in ("train_fitness", "test_fitness")}
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -357,7 +345,7 @@ def refinement_stage(rf: RunFolder, config: ClaimsConfig, p, cache, name: str, b
             rf.say(f"[refinement {name}] {mode:10s} seed {s}: train {m['train_fitness']:.4f} held-out "
                    f"{m['test_fitness']:.4f}, {m['wall_s']:.1f} s (refinement {m['refine_s']:.1f} s)")
         m = {key: [run[key] for run in runs] for key in runs[0]}
-        results[mode] = {**m, **_summary(m), "wall": mean_ci(m["wall_s"]), "refine": mean_ci(m["refine_s"])}
+        results[mode] = {**m, **_summary(m), "wall": stats.finite_mean_ci(m["wall_s"]), "refine": stats.finite_mean_ci(m["refine_s"])}
     seeds = list(range(r.seeds))
     mlps = {}
     for hidden in config.mlp.hidden:
@@ -401,8 +389,8 @@ def _reach_rows(traj, targets):
 
 
 def _aggregate(rows):
-    return {"success_rate": mean_ci([r["success_rate"] for r in rows]),
-            "median_error_m": mean_ci([r["median_error_m"] for r in rows]),
+    return {"success_rate": stats.finite_mean_ci([r["success_rate"] for r in rows]),
+            "median_error_m": stats.finite_mean_ci([r["median_error_m"] for r in rows]),
             "diverged": int(sum(r["diverged"] for r in rows)), "members": rows}
 
 
@@ -518,7 +506,7 @@ def draw(rf: RunFolder, metrics: dict) -> list:
             ax.set_title(name)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-        paths.append(_save(figure, rf.file("figures", "claims_heldout.png")))
+        paths.append(save_png(figure, rf.file("figures", "claims_heldout.png")))
     refinement = metrics.get("refinement", {})
     if refinement:
         figure = Figure(figsize=(5 * len(refinement), 4))
@@ -531,14 +519,12 @@ def draw(rf: RunFolder, metrics: dict) -> list:
             ax.set_ylabel("held-out fitness")
             ax.set_title(f"refinement: {name}")
             ax.tick_params(axis="x", rotation=30)
-        paths.append(_save(figure, rf.file("figures", "refinement.png")))
+        paths.append(save_png(figure, rf.file("figures", "refinement.png")))
     return paths
 
 
 def run_claims(rf: RunFolder, config: ClaimsConfig, budget) -> None:
     """The "claims" experiment: every stage, in order (module docstring)."""
-    from experiments.runner import arm_params
-
     p = arm_params(config)
     cache = {}
     for name in config.data.sets:

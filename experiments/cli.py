@@ -11,8 +11,16 @@ import pathlib
 import shlex
 import sys
 
-from experiments import compile_cache
-from experiments.config import ConfigError
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxarm
+from experiments import compile_cache, runfolder, runner, seeds
+from experiments import config as experiment_config
+from experiments.runfolder import RunError
+from experiments.schema import ConfigError
+from jaxarm import plot
 
 CONFIGS = pathlib.Path(__file__).resolve().parent / "configs"
 RUNS = pathlib.Path("runs")
@@ -58,26 +66,23 @@ def default_folder(name: str, seed: int, resume: bool) -> pathlib.Path:
 
 def run(args):
     """Run an experiment (datasets, NEAT training, evaluation, figures) into one folder."""
-    from experiments import config as schema
-    from experiments import runner
-
     path, name = find_config(args.config)
     text = path.read_text()
     assignments = ([f"seed={args.seed}"] if args.seed is not None else []) + list(args.set)
-    config = schema.resolve(text, str(path), assignments=assignments)
+    config = experiment_config.resolve(text, str(path), assignments=assignments)
     folder = pathlib.Path(args.out) if args.out else default_folder(name, config.seed, args.resume)
     if args.resume:  # the run's own --seed / --set first; those given now may repeat or change them
-        recorded = runner.recorded_overrides(folder)
+        recorded = runfolder.recorded_overrides(folder)
         try:
-            config = schema.resolve(text, str(path), assignments=recorded + assignments)
+            config = experiment_config.resolve(text, str(path), assignments=recorded + assignments)
         except ConfigError as error:
             raise UsageError(f"--resume: the overrides {folder} was run with ({' '.join(recorded)}) do not apply "
                              f"to {path}: {error}") from None
-    runner.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
-                   resume=args.resume)
+    runfolder.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
+                      resume=args.resume)
     try:
         runner.run(folder)
-    except runner.Stopped as stop:
+    except runfolder.Stopped as stop:
         command = shlex.join(["python", "-m", "experiments", "run", args.config, "--out", str(folder), "--resume"])
         print(f"python -m experiments run: stopped {stop}; to continue: {command}", file=sys.stderr)
         return INTERRUPTED
@@ -100,11 +105,9 @@ def add_run(subparsers):
 
 def list_configs(args):
     """The shipped configs, one line each: name, experiment kind, description."""
-    from experiments import config as schema
-
     for path in shipped_configs():
         try:
-            config = schema.parse_text(path.read_text(), str(path))
+            config = experiment_config.parse_text(path.read_text(), str(path))
             print(f"{path.stem:12s} {config.experiment:8s} {config.description}")
         except ConfigError as error:
             print(f"{path.stem:12s} invalid: {error}")
@@ -148,13 +151,11 @@ def read_targets(path) -> list[tuple[float, float]]:
 def reach(args):
     """Run the trained control model of a run from its initial posture on the targets of a CSV file (header
     x,y; metres, in the frame of jaxarm.endpoint) and write the per-target results and their summary as JSON."""
-    from experiments import runner, seeds
-
     targets = read_targets(args.targets)
     out = pathlib.Path(args.out) if args.out else pathlib.Path(args.targets).with_suffix(".reach.json")
-    runner.check_writable(out, "--out" if args.out else "output (next to --targets; pass --out)")
+    runfolder.check_writable(out, "--out" if args.out else "output (next to --targets; pass --out)")
     result = seeds.reach_targets(args.run_dir, targets, args.steps, args.controller)
-    runner.write_json(out, result)
+    runfolder.write_json(out, result)
     s = result["summary"]
     if s["n_unreachable"]:
         away = ", ".join(f"({r['x']:g}, {r['y']:g})" for r in result["targets"] if not r["reachable"])
@@ -182,9 +183,7 @@ def add_reach(subparsers):
 
 def show(args):
     """A short summary of a run: config, stages done, best fitness per controller, reach summaries, figures."""
-    from experiments import runner
-
-    print(runner.summary(args.run_dir))
+    print(runfolder.summary(args.run_dir))
     return 0
 
 
@@ -196,30 +195,19 @@ def add_show(subparsers):
 
 def config_doc(args):
     """Print the Markdown table of every config key of an experiment kind, with its default and meaning."""
-    from experiments import config as schema
-
-    print(schema.key_table(args.experiment), end="")
+    print(experiment_config.key_table(args.experiment), end="")
     return 0
 
 
 def add_config_doc(subparsers):
-    from experiments.config import EXPERIMENTS
-
     parser = subparsers.add_parser("config-doc", help="print the table of config keys (Markdown)",
                                    description=config_doc.__doc__)
-    parser.add_argument("--experiment", default="reach", choices=sorted(EXPERIMENTS), help="experiment kind")
+    parser.add_argument("--experiment", default="reach", choices=sorted(experiment_config.EXPERIMENTS), help="experiment kind")
     parser.set_defaults(run=config_doc)
 
 
 def arm_demo(args):
     """Draw the arm and its muscles at a few postures, hand tracks of a short rollout, and the muscle curves."""
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    import jaxarm
-    from jaxarm import plot
-
     out = pathlib.Path(args.out)
     p = jaxarm.default_params()
     background = 0.1  # co-contraction under every pattern: it keeps the arm off its stops
@@ -276,8 +264,6 @@ def build_parser():
 
 
 def main(argv=None):
-    from experiments.runner import RunError
-
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     compile_cache.configure(args)
     try:

@@ -42,11 +42,9 @@ def configure(args) -> pathlib.Path | None:
     settings = {"jax_compilation_cache_dir": str(directory), "jax_persistent_cache_min_compile_time_secs": 0.0}
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return pathlib.Path(os.environ["JAX_COMPILATION_CACHE_DIR"])
-    if "jax" in sys.modules:  # already imported (e.g. main called in-process): its config is live
-        import jax
-
+    if "jax" in sys.modules:  # already imported (e.g. by the command line's modules): its config is live
         for key, value in settings.items():
-            jax.config.update(key, value)
+            sys.modules["jax"].config.update(key, value)
     else:  # read by jax when it is imported
         for key, value in settings.items():
             os.environ[key.upper()] = str(value)

@@ -50,6 +50,7 @@ The network scaling is applied later, by `experiments.features`.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import json
@@ -65,6 +66,7 @@ import jaxarm
 from experiments import reference
 from experiments.control import observe, run_reaches
 from experiments.features import AA_INPUT_BLOCKS, BLOCK_SIZES, PAPER_AA_INPUTS, block_columns
+from experiments.schema import option
 from jaxneat.genome_io import save_npz, write_atomically
 
 FORMAT_VERSION = 1
@@ -190,12 +192,109 @@ def _check_blocks(input_blocks):
 
 
 # ---------------------------------------------------------------------------------------------------------
+# The builders' settings as config tables (the `datasets` keys of the reach and table1 kinds); their defaults
+# are the builders' (below)
+# ---------------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionAngleSetConfig:
+    """`position_angle_paper` (paper III.A)."""
+
+    n_targets: int = option(31, "targets spread over the reach space (the paper's 31)", low=1)
+    steps: int = option(200, "samples along the track to each target (the paper's 200)", low=1)
+    max_step_deg: float = option(5.0, "largest joint rotation per step, deg", low=0.0, low_open=True)
+    damping_m: float = option(reference.DLS_DAMPING_M, "damping lambda of the damped least-squares label, m", low=0.0, low_open=True)
+    noise_deg: float = option(1.0, "standard deviation of the noise added to each applied step, deg", low=0.0)
+    range_fraction: float = option(0.7, "targets from the middle fraction of each joint's range", low=0.0,
+                                   high=1.0, low_open=True)
+    seed: int = option(0, "seed of the targets and the noise", low=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class AngleActivationWorkingSetConfig:
+    """`angle_activation_working` (classical PD + static-optimisation labels)."""
+
+    n_random: int = option(10_000, "random arm states", low=0)
+    n_loop: int = option(5_000, "states visited by the reference controller (rounded up to whole reaches)",
+                         low=0)
+    loop_steps: int = option(60, "control steps of each reference reach", low=1)
+    range_fraction: float = option(0.9, "random postures from the middle fraction of each joint's range",
+                                   low=0.0, high=1.0, low_open=True)
+    loop_range_fraction: float = option(0.7, "starts and targets of the reference reaches, same meaning",
+                                        low=0.0, high=1.0, low_open=True)
+    max_speed_rad_s: float = option(1.0, "random joint speeds uniform in +-this, rad/s", low=0.0)
+    near_rest_fraction: float = option(0.5, "fraction of random states whose speeds are scaled down", low=0.0,
+                                       high=1.0)
+    near_rest_scale: float = option(0.05, "the scale of those near-rest speeds", low=0.0)
+    activation_max: float = option(0.2, "random activations uniform in [0, this]", low=0.0, high=1.0)
+    max_step_deg: float = option(5.0, "largest commanded joint rotation, deg", low=0.0, low_open=True)
+    dls_fraction: float = option(0.5, "fraction of commands that are DLS steps towards random targets",
+                                 low=0.0, high=1.0)
+    small_fraction: float = option(0.3, "fraction of the other (uniform) commands scaled down", low=0.0, high=1.0)
+    small_scale: float = option(0.1, "the scale of those small commands", low=0.0)
+    seed: int = option(0, "seed of states and commands", low=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class AngleActivationPaperSetConfig:
+    """`angle_activation_paper` (paper III.B: the 3^9 excitation grid)."""
+
+    levels: tuple[float, ...] = option([0.0, 0.5, 1.0], "excitation levels per muscle, as fractions of its "
+                                       "calibrated max (the paper's 0, 0.5 max, max)", low=0.0, high=1.0)
+    max_step_deg: float = option(5.0, "the calibration: max rotates a joint this far in one step from rest, deg",
+                                 low=0.0, low_open=True)
+    states: str = option("workspace", "where each combination is applied: random states over the workspace, "
+                         "or the literal reading (reference posture, at rest)", choices=("workspace", "rest"))
+    range_fraction: float = option(0.9, "workspace states: postures from the middle fraction of the range",
+                                   low=0.0, high=1.0, low_open=True)
+    max_speed_rad_s: float = option(1.0, "workspace states: joint speeds uniform in +-this, rad/s", low=0.0)
+    near_rest_fraction: float = option(0.5, "workspace states: fraction with speeds scaled down", low=0.0,
+                                       high=1.0)
+    near_rest_scale: float = option(0.05, "workspace states: the scale of those speeds", low=0.0)
+    repeats: int = option(1, "copies of the grid (each on other random states)", low=1)
+    seed: int = option(0, "seed of the states", low=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopReachSetConfig:
+    """`closed_loop_reaches` (the reaches of a closed-loop fitness)."""
+
+    n_long: int = option(6, "reaches from the reference posture to random targets", low=0)
+    n_short: int = option(10, "short reaches from random postures (final approach and hold)", low=0)
+    range_fraction: float = option(0.7, "postures from the middle fraction of each joint's range", low=0.0,
+                                   high=1.0, low_open=True)
+    short_rotation_deg: float = option(8.0, "short reaches: target posture within +-this of the start, deg",
+                                       low=0.0)
+    short_speed_rad_s: float = option(0.5, "short reaches: start speeds uniform in +-this, rad/s", low=0.0)
+    seed: int = option(999, "seed (differs from the held-out targets')", low=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionActivationSetConfig:
+    """`position_activation` (Table I's set)."""
+
+    n_targets: int = option(10, "targets spread over the reach space (the paper's 10)", low=1)
+    range_fraction: float = option(0.7, "targets from the middle fraction of each joint's range", low=0.0,
+                                   high=1.0, low_open=True)
+    activation_floor: float = option(0.05, "co-contraction floor of the static optimisation", low=0.0, high=1.0)
+    regularisation: float = option(1e-3, "regularisation of the static optimisation", low=0.0)
+    iterations: int = option(2000, "iterations of the static optimisation", low=1)
+    seed: int = option(1, "seed of the targets", low=0)
+
+
+_PA_SET, _AA_WORKING_SET = PositionAngleSetConfig(), AngleActivationWorkingSetConfig()
+_AA_PAPER_SET, _REACH_SET, _PACT_SET = AngleActivationPaperSetConfig(), ClosedLoopReachSetConfig(), PositionActivationSetConfig()
+
+
+# ---------------------------------------------------------------------------------------------------------
 # Position-Angle (paper III.A)
 # ---------------------------------------------------------------------------------------------------------
 
 
-def position_angle_paper(p, *, n_targets=31, steps=200, max_step_deg=5.0, damping_m=reference.DLS_DAMPING_M,
-                         noise_deg=1.0, range_fraction=0.7, start_theta_rad=None, seed=0) -> Dataset:
+def position_angle_paper(p, *, n_targets=_PA_SET.n_targets, steps=_PA_SET.steps, max_step_deg=_PA_SET.max_step_deg,
+                         damping_m=_PA_SET.damping_m, noise_deg=_PA_SET.noise_deg,
+                         range_fraction=_PA_SET.range_fraction, start_theta_rad=None, seed=_PA_SET.seed) -> Dataset:
     """The paper's Position-Angle set: n_targets x steps samples (module docstring).
 
     start_theta_rad: the initial posture of every track (default: the reference posture). Targets:
@@ -282,9 +381,12 @@ def _sample_states(p, key, n, range_fraction, max_speed_rad_s, near_rest_fractio
     return jaxarm.ArmState(theta, omega, activation)
 
 
-def angle_activation_paper(p, *, levels=(0.0, 0.5, 1.0), max_excitation=None, max_step_deg=5.0,
-                           states="workspace", range_fraction=0.9, max_speed_rad_s=1.0, near_rest_fraction=0.5,
-                           near_rest_scale=0.05, repeats=1, input_blocks=PAPER_AA_INPUTS, seed=0) -> Dataset:
+def angle_activation_paper(p, *, levels=_AA_PAPER_SET.levels, max_excitation=None,
+                           max_step_deg=_AA_PAPER_SET.max_step_deg, states=_AA_PAPER_SET.states,
+                           range_fraction=_AA_PAPER_SET.range_fraction, max_speed_rad_s=_AA_PAPER_SET.max_speed_rad_s,
+                           near_rest_fraction=_AA_PAPER_SET.near_rest_fraction,
+                           near_rest_scale=_AA_PAPER_SET.near_rest_scale, repeats=_AA_PAPER_SET.repeats,
+                           input_blocks=PAPER_AA_INPUTS, seed=_AA_PAPER_SET.seed) -> Dataset:
     """The paper's Angle-Activation set: every combination of `levels` x max for the nine muscles
     (3^9 = 19,683 with the default levels), `repeats` times, one control step each (module docstring).
 
@@ -353,12 +455,17 @@ def _commands(p, key, theta, max_step, dls_fraction, small_fraction, small_scale
     return jnp.where(jax.random.uniform(k_kind, (n, 1)) < dls_fraction, dls, box)
 
 
-def angle_activation_working(p, *, n_random=60_000, n_loop=40_000, loop_steps=60, range_fraction=0.9,
-                             loop_range_fraction=0.7, max_speed_rad_s=1.0, near_rest_fraction=0.5,
-                             near_rest_scale=0.05, activation_max=0.2, max_step_deg=5.0, dls_fraction=0.5,
-                             small_fraction=0.3, small_scale=0.1, damping_m=reference.DLS_DAMPING_M,
+def angle_activation_working(p, *, n_random=_AA_WORKING_SET.n_random, n_loop=_AA_WORKING_SET.n_loop,
+                             loop_steps=_AA_WORKING_SET.loop_steps, range_fraction=_AA_WORKING_SET.range_fraction,
+                             loop_range_fraction=_AA_WORKING_SET.loop_range_fraction,
+                             max_speed_rad_s=_AA_WORKING_SET.max_speed_rad_s,
+                             near_rest_fraction=_AA_WORKING_SET.near_rest_fraction,
+                             near_rest_scale=_AA_WORKING_SET.near_rest_scale,
+                             activation_max=_AA_WORKING_SET.activation_max, max_step_deg=_AA_WORKING_SET.max_step_deg,
+                             dls_fraction=_AA_WORKING_SET.dls_fraction, small_fraction=_AA_WORKING_SET.small_fraction,
+                             small_scale=_AA_WORKING_SET.small_scale, damping_m=reference.DLS_DAMPING_M,
                              gains=reference.DEFAULT_GAINS, iterations=reference.DEFAULT_ITERATIONS,
-                             input_blocks=AA_INPUT_BLOCKS, seed=0) -> Dataset:
+                             input_blocks=AA_INPUT_BLOCKS, seed=_AA_WORKING_SET.seed) -> Dataset:
     """The working design's Angle-Activation set: classical PD + static-optimisation labels at
     n_random + n_loop states (module docstring). n_loop is rounded up to whole reaches of loop_steps.
 
@@ -408,8 +515,9 @@ def angle_activation_working(p, *, n_random=60_000, n_loop=40_000, loop_steps=60
 # ---------------------------------------------------------------------------------------------------------
 
 
-def closed_loop_reaches(p, *, n_long=8, n_short=16, range_fraction=0.7, short_rotation_deg=8.0,
-                        short_speed_rad_s=0.5, seed=999) -> Dataset:
+def closed_loop_reaches(p, *, n_long=_REACH_SET.n_long, n_short=_REACH_SET.n_short,
+                        range_fraction=_REACH_SET.range_fraction, short_rotation_deg=_REACH_SET.short_rotation_deg,
+                        short_speed_rad_s=_REACH_SET.short_speed_rad_s, seed=_REACH_SET.seed) -> Dataset:
     """Start states and targets of the reaches a closed-loop fitness drives the arm through
     (`experiments.tasks.ClosedLoopTask.from_dataset`): inputs theta (3) rad and omega (3) rad/s of the start
     (activation 0), targets the target (x, y) in m; n_long + n_short reaches.
@@ -451,8 +559,9 @@ def closed_loop_reaches(p, *, n_long=8, n_short=16, range_fraction=0.7, short_ro
 # ---------------------------------------------------------------------------------------------------------
 
 
-def position_activation(p, *, n_targets=10, range_fraction=0.7, activation_floor=0.05, regularisation=1e-3,
-                        iterations=2000, seed=1) -> Dataset:
+def position_activation(p, *, n_targets=_PACT_SET.n_targets, range_fraction=_PACT_SET.range_fraction,
+                        activation_floor=_PACT_SET.activation_floor, regularisation=_PACT_SET.regularisation,
+                        iterations=_PACT_SET.iterations, seed=_PACT_SET.seed) -> Dataset:
     """Table I's set: n_targets spread targets (x, y) -> the nine activations that hold the hand there
     (module docstring). Targets: `jaxarm.spread_targets(p, n_targets, range_fraction, seed)`."""
     _check_positive_int("n_targets", n_targets)

@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
+from experiments.schema import ConfigError, join, option
 
 BLOCK_SIZES = {
     "theta": 3, "omega": 3, "activation": 9, "previous_excitation": 9, "fiber_length": 9,
@@ -45,12 +46,85 @@ BLOCK_SIZES = {
     "fiber_length_change": 9,
 }
 PAPER_AA_INPUTS = ("fiber_length", "fiber_velocity", "dtheta")  # the paper's 21 inputs (Fig. 7)
-WORKING_AA_INPUTS = ("theta", "omega", "dtheta")  # the BC teacher is a function of these only
 AA_INPUT_BLOCKS = ("theta", "omega", "activation", "previous_excitation", "fiber_length", "fiber_velocity",
                    "dtheta")  # what Angle-Activation datasets store
 DERIVED_BLOCKS = {"fiber_length_change": ("theta", "dtheta")}  # computed by the features from these
 TARGET_TRANSFORMS = ("linear", "saturating")
 TARGET_FRAMES = ("base", "upper_arm", "forearm", "hand")
+# The recommended inputs (experiments.tasks): the Position-Angle net sees the target offset from the three links
+# (the Jacobian-transpose step is linear in it, so NEAT's minimal genome already steers well); the working
+# Angle-Activation net the command and the state in muscle coordinates (commanded fibre-length change, fibre
+# velocities).
+PA_TARGET_FRAMES = ("upper_arm", "forearm", "hand")
+AA_INPUTS = ("fiber_length_change", "fiber_velocity")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Config tables (the `features` key of a controller)
+# ---------------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PositionAngleFeaturesConfig:
+    """The config table of `PositionAngleFeatures` (its defaults are `for_arm`'s)."""
+
+    max_step_deg: float = option(5.0, "output scale: the largest joint rotation per step, deg", low=0.0,
+                                 low_open=True)
+    target_scale_m: float = option(0.05, "target input scale, m", low=0.0, low_open=True)
+    target_transform: str = option("saturating", "target input: linear, or linear within target_scale_m and "
+                                   "a unit direction beyond", choices=TARGET_TRANSFORMS)
+    target_frames: tuple[str, ...] = option(["base"], "frames the target vector is given in (base = the "
+                                            "paper's (x, y) relative to the hand)", choices=TARGET_FRAMES)
+
+    def check(self, path):
+        if not self.target_frames or len(set(self.target_frames)) != len(self.target_frames):
+            raise ConfigError(f"{join(path, 'target_frames')}: must be distinct names, got {list(self.target_frames)}")
+
+    @property
+    def num_inputs(self):
+        return 3 + 2 * len(self.target_frames)
+
+
+EXCITATION_SCALES = ("inertial", "calibrated", "unit")
+
+
+@dataclasses.dataclass(frozen=True)
+class AngleActivationFeaturesConfig:
+    """The config table of `AngleActivationFeatures` (its defaults are `for_arm`'s)."""
+
+    inputs: tuple[str, ...] = option(list(AA_INPUTS), "input blocks, in order",
+                                     choices=AA_INPUT_BLOCKS + tuple(DERIVED_BLOCKS))
+    excitation_scale: str = option("inertial", "per-muscle output scale: inertial (same joint acceleration for "
+                                   "every muscle), calibrated (the paper's max), unit (1)",
+                                   choices=EXCITATION_SCALES)
+    inertial_acceleration_rad_s2: float = option(20.0, "inertial scale: the joint acceleration of one unit of "
+                                                 "output, rad/s^2", low=0.0, low_open=True)
+    max_step_deg: float = option(5.0, "dtheta input scale (and the calibration's rotation), deg", low=0.0,
+                                 low_open=True)
+    omega_scale_rad_s: float = option(2.0, "omega input scale, rad/s", low=0.0, low_open=True)
+    fiber_length_range: float = option(0.35, "fiber_length input scale, l_opt", low=0.0, low_open=True)
+    fiber_velocity_scale: float = option(0.05, "fiber_velocity input scale, v_max", low=0.0, low_open=True)
+    fiber_length_change_scale: float = option(0.02, "fiber_length_change input scale, l_opt", low=0.0,
+                                              low_open=True)
+
+    def check(self, path):
+        where = join(path, "inputs")
+        if not self.inputs or len(set(self.inputs)) != len(self.inputs):
+            raise ConfigError(f"{where}: must be distinct block names, got {list(self.inputs)}")
+        if "dtheta" not in self.inputs and "fiber_length_change" not in self.inputs:
+            raise ConfigError(f"{where}: must include dtheta or fiber_length_change (the commanded rotation)")
+
+    @property
+    def num_inputs(self):
+        return sum(BLOCK_SIZES[b] for b in self.inputs)
+
+
+_AA = AngleActivationFeaturesConfig  # its defaults are AngleActivationFeatures.for_arm's
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The scalings
+# ---------------------------------------------------------------------------------------------------------
 
 
 def _floats(values, size, name):
@@ -119,8 +193,9 @@ class PositionAngleFeatures:
         return 3 + 2 * len(self.target_frames)
 
     @classmethod
-    def for_arm(cls, p, max_step_deg=5.0, target_scale_m=0.05, target_transform="saturating",
-                target_frames=("base",)):
+    def for_arm(cls, p, max_step_deg=PositionAngleFeaturesConfig.max_step_deg,
+                target_scale_m=PositionAngleFeaturesConfig.target_scale_m,
+                target_transform=PositionAngleFeaturesConfig.target_transform, target_frames=("base",)):
         return cls(_floats(p.joint_lower_rad, 3, "theta_lower_rad"), _floats(p.joint_upper_rad, 3, "theta_upper_rad"),
                    math.radians(max_step_deg), float(target_scale_m), target_transform, tuple(target_frames))
 
@@ -190,8 +265,9 @@ class AngleActivationFeatures:
         return sum(BLOCK_SIZES[b] for b in self.inputs)
 
     @classmethod
-    def for_arm(cls, p, inputs=WORKING_AA_INPUTS, excitation_scale=1.0, max_step_deg=5.0, omega_scale_rad_s=2.0,
-                fiber_length_range=0.35, fiber_velocity_scale=0.05, fiber_length_change_scale=0.02):
+    def for_arm(cls, p, inputs=AA_INPUTS, excitation_scale=1.0, max_step_deg=_AA.max_step_deg,
+                omega_scale_rad_s=_AA.omega_scale_rad_s, fiber_length_range=_AA.fiber_length_range,
+                fiber_velocity_scale=_AA.fiber_velocity_scale, fiber_length_change_scale=_AA.fiber_length_change_scale):
         """excitation_scale: a number or 9 numbers (e.g. `datasets.calibrate_max_excitation(p)`); the fibre
         length centre is the arm's operating point (l_M / l_opt at the reference posture)."""
         return cls(tuple(inputs), _floats(p.joint_lower_rad, 3, "theta_lower_rad"),
@@ -275,7 +351,7 @@ def from_dict(values: dict):
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
-def inertial_excitation_scale(p, acceleration_rad_s2=20.0):
+def inertial_excitation_scale(p, acceleration_rad_s2=AngleActivationFeaturesConfig.inertial_acceleration_rad_s2):
     """Per-muscle excitation scale (9,): the activation at which the muscle alone, at the reference posture
     and at rest, gives the joint it accelerates most an angular acceleration of acceleration_rad_s2
     (default 20 rad/s^2, about Kp x 5 deg of the reference controller), from its moment arm r_ij, its

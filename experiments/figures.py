@@ -24,6 +24,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 import jaxarm
+from experiments.features import BLOCK_SIZES, PositionAngleFeatures
+from jaxarm.plot import draw_arm, muscle_legend_handles
+from jaxneat.draw import draw
 from jaxneat.genome_io import write_atomically
 from jaxneat.report import counted
 
@@ -33,7 +36,8 @@ _BLOCK_SYMBOLS = {
 }
 
 
-def _save(figure, path) -> pathlib.Path:
+def save_png(figure, path) -> pathlib.Path:
+    """Write `figure` to `path` as a PNG, atomically (its folder created); returns the path."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(figure)
@@ -66,8 +70,6 @@ def reach_sequence(p, tracks, target, partial_steps: int, folder) -> list[pathli
     """Figs. 8-10 in `folder` (fig8_initial.png, fig9_after_steps.png, fig10_track.png) from `tracks`, a list
     of (label, theta (T + 1, 3) rad, activation (T + 1, 9)) of one reach each, starting at step 0, towards
     `target` (2,) m."""
-    from jaxarm.plot import draw_arm, muscle_legend_handles
-
     folder = pathlib.Path(folder)
     target = np.asarray(target, np.float64)
     steps = min(len(theta) for _, theta, _ in tracks) - 1
@@ -96,7 +98,7 @@ def reach_sequence(p, tracks, target, partial_steps: int, folder) -> list[pathli
         figure.legend(handles=handles, loc="lower center", ncol=columns, fontsize=7, frameon=False)
         figure.suptitle(title, fontsize=10)
         figure.tight_layout(rect=(0, 0.04 + 0.04 * -(-len(handles) // columns), 1, 1))
-        paths.append(_save(figure, folder / name))
+        paths.append(save_png(figure, folder / name))
     return paths
 
 
@@ -120,13 +122,11 @@ def fitness_curves(histories: dict, path) -> pathlib.Path:
         ax.set_title(name.replace("_", " "), fontsize=10)
         ax.legend(fontsize=8, loc="lower right")
     figure.suptitle("NEAT fitness per generation (a new stage restarts the fitness)", fontsize=10)
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def node_names(features) -> dict[int, str]:
     """{node id: name} of a controller's inputs and outputs (ids: inputs, the bias node, then outputs)."""
-    from experiments.features import BLOCK_SIZES, PositionAngleFeatures
-
     if isinstance(features, PositionAngleFeatures):
         inputs = [f"θ{j + 1}" for j in range(3)]
         for frame in features.target_frames:  # short labels: they stand beside the node circles
@@ -143,8 +143,6 @@ def node_names(features) -> dict[int, str]:
 
 def network(genome, features, path, name: str) -> pathlib.Path:
     """`jaxneat.draw` of `genome`, inputs and outputs named after the controller's `features`."""
-    from jaxneat import draw
-
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
@@ -193,4 +191,4 @@ def reach_errors(errors: dict, results: dict, tolerance_m: float, path) -> pathl
     figure.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     figure.suptitle("Closed-loop reaching on held-out targets", fontsize=10)
     figure.tight_layout(rect=(0, 0.06, 1, 1))
-    return _save(figure, path)
+    return save_png(figure, path)

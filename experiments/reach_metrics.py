@@ -8,8 +8,8 @@ hold_steps (10) control steps, so an arm that oscillates through the target does
 Summary: success_rate (fraction held), median / mean / 95th-percentile of the final error, n. Targets may be
 flagged `reachable` (`reachable`: some posture inside the joint limits puts the hand within 1 mm of them);
 the summary then counts the reachable ones only (n) and the others apart (n_unreachable).
-`reach_diagnostics` adds what the issue asks to report for the paper-faithful variant (success at the last
-step only, the minimum error reached) and the hand speeds.
+`reach_diagnostics` adds, for the paper-faithful variant, success at the last step only and the minimum error
+reached, and the hand speeds. `reach_table` prints the results of a run's combinations as a text table.
 
 Everything returned is plain Python (float, int, bool, None, lists, dicts): JSON-serialisable, no NaN.
 A non-finite error (a diverged simulation) is reported as such: it raises, naming the target.
@@ -170,3 +170,32 @@ def start_postures(p, n, seed=777, range_fraction=0.7, include_reference=True):
     if include_reference:
         random = jnp.concatenate([p.reference_posture_rad[None], random[:n - 1]])
     return random
+
+
+def summary_line(result: dict) -> str:
+    """One combination's evaluation result (metrics.json `reach`) on one line, every number (log.txt)."""
+    if "error" in result:
+        return result["error"]
+    s, d = result["summary"], result["diagnostics"]
+    steps = "-" if d["median_steps_to_1cm"] is None else f"{d['median_steps_to_1cm']:.0f}"
+    return (f"held {100 * s['success_rate']:.1f} %, median {1e3 * s['median_error_m']:.2f} mm, mean "
+            f"{1e3 * s['mean_error_m']:.2f} mm, p95 {1e3 * s['p95_error_m']:.2f} mm, at last step "
+            f"{100 * d['final_success_rate']:.1f} %, min error {1e3 * d['median_min_error_m']:.2f} mm, steps to "
+            f"1 cm {steps}, end speed {1e3 * d['median_final_speed_mps']:.1f} mm/s (n = {s['n']})")
+
+
+def reach_table(metrics: dict) -> str:
+    """The reach summary of every combination as a text table."""
+    lines = [f"{'combination':26s} {'held %':>7s} {'last %':>7s} {'median mm':>10s} {'mean mm':>8s} {'p95 mm':>8s} "
+             f"{'min mm':>7s} {'steps 1cm':>9s} {'end mm/s':>8s} {'n':>5s}"]
+    for combination, result in metrics.get("reach", {}).items():
+        if "error" in result:
+            lines.append(f"{combination:26s} {result['error']}")
+            continue
+        s, d = result["summary"], result["diagnostics"]
+        steps = "-" if d["median_steps_to_1cm"] is None else f"{d['median_steps_to_1cm']:.0f}"
+        lines.append(f"{combination:26s} {100 * s['success_rate']:7.1f} {100 * d['final_success_rate']:7.1f} "
+                     f"{1e3 * s['median_error_m']:10.2f} {1e3 * s['mean_error_m']:8.2f} {1e3 * s['p95_error_m']:8.2f} "
+                     f"{1e3 * d['median_min_error_m']:7.2f} {steps:>9s} {1e3 * d['median_final_speed_mps']:8.1f} "
+                     f"{s['n']:5d}")
+    return "\n".join(lines)

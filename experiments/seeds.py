@@ -21,7 +21,7 @@ import pathlib
 
 import numpy as np
 
-from experiments import reach_metrics, runner, stats
+from experiments import reach_experiment, reach_metrics, runfolder, stats
 from jaxneat.genome_io import write_atomically
 
 SEEDS_DIR = "seeds"
@@ -35,24 +35,24 @@ def seed_folder(folder, seed: int) -> pathlib.Path:
     return pathlib.Path(folder) / SEEDS_DIR / f"seed{seed}"
 
 
-def run_reach(rf: runner.RunFolder, config, budget) -> None:
+def run_reach(rf: runfolder.RunFolder, config, budget) -> None:
     """The "reach" experiment: one run (no ``seeds`` key) or one run per seed and the statistics over them."""
     if not config.seeds:
-        runner.run_reach(rf, config, budget)
+        reach_experiment.run_reach(rf, config, budget)
         return
     for seed in config.seeds:
         folder = seed_folder(rf.path, seed)
-        sub = runner.RunFolder(folder, lambda line, seed=seed: rf.echo(f"[seed {seed}] {line}"))
+        sub = runfolder.RunFolder(folder, lambda line, seed=seed: rf.echo(f"[seed {seed}] {line}"))
         if sub.metrics is not None and sub.metrics["complete"]:
             rf.say(f"seed {seed}: complete before, skipped ({rf.relative(folder)})")
             continue
         seed_config = dataclasses.replace(config, seed=seed, seeds=())
-        runner.prepare(folder, seed_config, config_name=f"{rf.metrics['config_name']} seed {seed}",
-                       source=rf.metrics["source"], source_text=(rf.path / runner.CONFIG_FILE).read_text(),
-                       assignments=rf.metrics["overrides"] + [f"seed={seed}", "seeds=[]"],
-                       resume=sub.metrics is not None)
-        sub = runner.RunFolder(folder, sub.echo)
-        runner.run_reach(sub, seed_config, budget)
+        runfolder.prepare(folder, seed_config, config_name=f"{rf.metrics['config_name']} seed {seed}",
+                          source=rf.metrics["source"], source_text=(rf.path / runfolder.CONFIG_FILE).read_text(),
+                          assignments=rf.metrics["overrides"] + [f"seed={seed}", "seeds=[]"],
+                          resume=sub.metrics is not None)
+        sub = runfolder.RunFolder(folder, sub.echo)
+        reach_experiment.run_reach(sub, seed_config, budget)
         sub.metrics["complete"] = True
         sub.save()
         rf.say(f"seed {seed}: complete ({rf.relative(folder)})")
@@ -70,7 +70,7 @@ def run_reach(rf: runner.RunFolder, config, budget) -> None:
 
 def seed_results(folder, seed: int) -> dict:
     """One seed's row of ``per_seed``: its folder, its controllers' fitness and its reach summaries."""
-    metrics = runner.read_json(seed_folder(folder, seed) / runner.METRICS)
+    metrics = runfolder.read_json(seed_folder(folder, seed) / runfolder.METRICS)
     reach_rows = {}
     for combination, result in metrics.get("reach", {}).items():
         reach_rows[combination] = ({"error": result["error"]} if "error" in result else
@@ -117,19 +117,19 @@ def seeds_table(over: dict, per_seed: list[dict]) -> str:
 
 
 def reach_targets(folder, targets, steps: int | None = None, combination: str = "neat_pa+neat_aa_working") -> dict:
-    """``runner.reach_targets`` for a run of one seed or of several. For several, ``per_seed`` holds each
+    """``reach_experiment.reach_targets`` for a run of one seed or of several. For several, ``per_seed`` holds each
     seed's {"seed", "targets", "summary"}, and the top-level ``targets`` and ``summary`` are the pooled view:
     every seed's reaches together (each target row names its seed; the summary over the reachable ones)."""
     folder = pathlib.Path(folder)
-    config = runner.config_as_run(folder)
+    config = reach_experiment.config_of(folder)
     if not getattr(config, "seeds", ()):
-        return runner.reach_targets(folder, targets, steps, combination)
+        return reach_experiment.reach_targets(folder, targets, steps, combination)
     per_seed = []
     for seed in config.seeds:
-        if not (seed_folder(folder, seed) / runner.CONFIG_AS_RUN).exists():
-            raise runner.RunError(f"{folder}: seed {seed} has not started (no {SEEDS_DIR}/seed{seed}); run it "
+        if not (seed_folder(folder, seed) / runfolder.CONFIG_AS_RUN).exists():
+            raise runfolder.RunError(f"{folder}: seed {seed} has not started (no {SEEDS_DIR}/seed{seed}); run it "
                                   "with --resume first")
-        result = runner.reach_targets(seed_folder(folder, seed), targets, steps, combination)
+        result = reach_experiment.reach_targets(seed_folder(folder, seed), targets, steps, combination)
         per_seed.append({"seed": seed, "targets": result["targets"], "summary": result["summary"]})
     pooled = [{**row, "seed": entry["seed"]} for entry in per_seed for row in entry["targets"]]
     summary = {**reach_metrics.summarise([row for row in pooled if row["reachable"]]),

@@ -1,4 +1,7 @@
-"""Mean and Student-t confidence interval over seeds, with NumPy only (no SciPy dependency)."""
+"""Mean and Student-t confidence interval over seeds, with NumPy only (no SciPy dependency).
+
+`mean_ci` is the statistic (per column of an array, NaN where undefined); `finite_mean_ci` the same over the
+finite values of a list, as JSON numbers (the claims experiment's metrics)."""
 
 from __future__ import annotations
 
@@ -39,3 +42,18 @@ def mean_ci(values, level: float = 0.95) -> dict:
     std = values.std(axis=0, ddof=1) if n > 1 else np.full_like(mean, np.nan)
     half = t_quantile(0.5 + level / 2, n - 1) * std / math.sqrt(n) if n > 1 else np.full_like(mean, np.nan)
     return {"mean": mean, "ci": half, "n": n, "std": std}
+
+
+def finite_mean_ci(values) -> dict:
+    """`mean_ci` of the finite values as plain JSON numbers: {"mean", "ci95" (the half width of the 95 % t
+    interval; None for fewer than two values), "std" (0 for one value), "n" (finite values), "nonfinite"
+    (the others, left out)}; mean and std None when no value is finite."""
+    values = np.asarray(values, np.float64)
+    finite = values[np.isfinite(values)]
+    n = finite.size
+    out = {"n": int(n), "nonfinite": int(values.size - n)}
+    if n == 0:
+        return {**out, "mean": None, "ci95": None, "std": None}
+    s = mean_ci(finite)
+    return {**out, "mean": float(s["mean"]), "ci95": float(s["ci"]) if n > 1 else None,
+            "std": float(s["std"]) if n > 1 else 0.0}

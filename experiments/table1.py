@@ -43,10 +43,12 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments import datasets, tasks
+from experiments.datasets import PositionActivationSetConfig
+from experiments.figures import save_png
+from experiments.runfolder import Stopped, read_json, write_json
+from experiments.schema import ConfigError, ExperimentConfig, join, neat_config, neat_table, option
 from experiments.stats import mean_ci
-from experiments.config import ConfigError, ExperimentConfig, _join, _neat_table, neat_config, option
-from experiments.figures import _save
-from experiments.runner import Stopped, arm_params, read_json, write_json
+from experiments.training import arm_params
 from jaxneat import NEAT, load_checkpoint, save_checkpoint
 from jaxneat.batch import NEATBatch
 from jaxneat.genome_io import write_atomically
@@ -65,24 +67,11 @@ NUM_INPUTS, NUM_OUTPUTS = 2, 9
 
 
 @dataclasses.dataclass(frozen=True)
-class PositionActivationSetConfig:
-    """`experiments.datasets.position_activation` (Table I's set)."""
-
-    n_targets: int = option(10, "targets spread over the reach space (the paper's 10)", low=1)
-    range_fraction: float = option(0.7, "targets from the middle fraction of each joint's range", low=0.0,
-                                   high=1.0, low_open=True)
-    activation_floor: float = option(0.05, "co-contraction floor of the static optimisation", low=0.0, high=1.0)
-    regularisation: float = option(1e-3, "regularisation of the static optimisation", low=0.0)
-    iterations: int = option(2000, "iterations of the static optimisation", low=1)
-    seed: int = option(1, "seed of the targets", low=0)
-
-
-@dataclasses.dataclass(frozen=True)
 class Table1FiguresConfig:
     enabled: bool = option(True, "draw the figures (PNG)")
 
 
-_TABLE1_NEAT = {k: v for k, v in _neat_table(0, tasks.PA_NEAT_OVERRIDES).items() if k != "pop_size"}
+_TABLE1_NEAT = {k: v for k, v in neat_table(0, tasks.PA_NEAT_OVERRIDES).items() if k != "pop_size"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,13 +91,13 @@ class Table1Config(ExperimentConfig):
 
     def check(self, path):
         if not self.sizes or len(set(self.sizes)) != len(self.sizes):
-            raise ConfigError(f"{_join(path, 'sizes')}: must be distinct population sizes, got {list(self.sizes)}")
+            raise ConfigError(f"{join(path, 'sizes')}: must be distinct population sizes, got {list(self.sizes)}")
         if "pop_size" in self.neat:
-            raise ConfigError(f"{_join(path, 'neat.pop_size')}: set by sizes, not here")
+            raise ConfigError(f"{join(path, 'neat.pop_size')}: set by sizes, not here")
         self.neat_config(self.sizes[0], path)
 
     def neat_config(self, size: int, path: str = ""):
-        return neat_config({**self.neat, "pop_size": size}, NUM_INPUTS, NUM_OUTPUTS, _join(path, "neat"))
+        return neat_config({**self.neat, "pop_size": size}, NUM_INPUTS, NUM_OUTPUTS, join(path, "neat"))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -339,7 +328,7 @@ def draw_figures(rf, config) -> dict:
         ax.set_title(f"{label}: mean over {config.seeds} seeds, 95 % band")
         ax.legend(title="population", fontsize=8)
         ax.grid(alpha=0.3)
-        paths.append(_save(figure, rf.path / "figures" / f"{name}.png"))
+        paths.append(save_png(figure, rf.path / "figures" / f"{name}.png"))
     rf.metrics["figures"] = [rf.relative(path) for path in paths]
     return {}
 

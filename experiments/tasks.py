@@ -49,7 +49,7 @@ import numpy as np
 
 import jaxarm
 from experiments import features as _features
-from experiments.features import dataset_blocks
+from experiments.features import AA_INPUTS, PA_TARGET_FRAMES, dataset_blocks
 from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_population
 from jaxneat.config import NEATConfig
 from jaxneat.network import population_loss
@@ -59,18 +59,16 @@ from jaxneat.network import population_loss
 # Recommended settings (the quick and paper configs run them; docs/results.md has the numbers)
 # ---------------------------------------------------------------------------------------------------------
 
-# Position-Angle: the paper's set, the target offset seen from the three links (the Jacobian-transpose step is
-# linear in it, so NEAT's minimal genome already steers well), tanh hidden nodes, clamped outputs x 5 deg.
-PA_TARGET_FRAMES = ("upper_arm", "forearm", "hand")
+# Position-Angle: the paper's set, the target offset seen from the three links (`features.PA_TARGET_FRAMES`),
+# tanh hidden nodes, clamped outputs x 5 deg.
 PA_NEAT_OVERRIDES = dict(
     activation_default="tanh", activation_options=("tanh",), output_activation="clamped",
     weight_init_stdev=0.5, weight_mutate_rate=0.2, weight_mutate_power=0.2, weight_replace_rate=0.02,
     node_add_prob=0.1, conn_add_prob=0.2, target_num_species=8,
 )
-# Angle-Activation (working design): the command and the state in muscle coordinates (commanded fibre-length
-# change, fibre velocities), relu outputs x the inertial excitation scale, small initial weights (the
-# excitations a feedback law needs are small), closed-loop fitness.
-AA_INPUTS = ("fiber_length_change", "fiber_velocity")
+# Angle-Activation (working design): the command and the state in muscle coordinates (`features.AA_INPUTS`),
+# relu outputs x the inertial excitation scale, small initial weights (the excitations a feedback law needs are
+# small), closed-loop fitness.
 AA_NEAT_OVERRIDES = dict(
     activation_default="tanh", activation_options=("tanh",), output_activation="relu",
     weight_init_stdev=0.1, weight_mutate_rate=0.2, weight_mutate_power=0.2, weight_replace_rate=0.02,

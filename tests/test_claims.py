@@ -5,8 +5,9 @@ import pathlib
 import numpy as np
 import pytest
 
-from experiments import claims
-from experiments.config import ConfigError, parse, parse_text
+from experiments import claims, stats
+from experiments.config import parse, parse_text
+from experiments.schema import ConfigError
 
 CONFIG = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs" / "claims.toml"
 
@@ -47,12 +48,12 @@ def test_refinement_modes_become_neat_keys():
 
 def test_mean_ci_is_the_student_t_interval():
     values = [0.5, 0.7, 0.6, 0.9, np.nan]
-    out = claims.mean_ci(values)
+    out = stats.finite_mean_ci(values)
     finite = np.array(values[:4])
     half = 3.182446305284263 * finite.std(ddof=1) / 2.0  # t_{0.975, 3}
     assert out["n"] == 4 and out["nonfinite"] == 1
     assert out["mean"] == pytest.approx(finite.mean()) and out["ci95"] == pytest.approx(half)
-    assert claims.mean_ci([np.nan])["mean"] is None
+    assert stats.finite_mean_ci([np.nan])["mean"] is None
 
 
 def test_subsets_are_distinct_rows_and_differ_between_seeds():

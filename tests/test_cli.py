@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from experiments import cli, runner
-from experiments import config as schema
+from experiments import config as experiment_config
+from experiments import reach_experiment, runfolder, training
 from experiments.datasets import Dataset
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -103,7 +104,7 @@ def test_run_prints_one_line_per_generation_a_line_per_stage_and_the_results(smo
                for l in generations(log, "position_angle 0_regression").values())
     assert all("held_fraction" in l for l in generations(log, "angle_activation_working 0_closed_loop").values())
     for line in lines:  # no line wraps in a terminal (the folder's path aside)
-        assert len(line.replace(str(folder), "DIR")) < runner.PROGRESS_WIDTH, line
+        assert len(line.replace(str(folder), "DIR")) < runfolder.PROGRESS_WIDTH, line
     assert lines.count("[train] not trained: angle_activation_paper (enabled, but no combination in "
                        "evaluation.combinations uses it)") == 2  # in each session
     assert lines[-2:] == [f"results: {folder / 'metrics.json'} (every progress line in full: {folder / 'log.txt'})",
@@ -126,7 +127,7 @@ def test_the_run_folder_holds_config_datasets_checkpoints_genomes_and_evaluation
     folder, _, metrics = smoke
     assert (folder / "config.toml").read_text() == (cli.CONFIGS / "smoke.toml").read_text()
     config = runner.config_as_run(folder)
-    assert config == schema.resolve((cli.CONFIGS / "smoke.toml").read_text(), assignments=OVERRIDES)
+    assert config == experiment_config.resolve((cli.CONFIGS / "smoke.toml").read_text(), assignments=OVERRIDES)
     p = jaxarm.default_params()
     rebuilt = datasets.position_angle_paper(p, **dataclasses.asdict(config.datasets.position_angle))
     saved = Dataset.load(folder / "datasets" / "position_angle")
@@ -144,7 +145,7 @@ def test_the_run_folder_holds_config_datasets_checkpoints_genomes_and_evaluation
         genome = load_genome(folder / "controllers" / f"{name}.genome.json")
         assert genome == load_genome(folder / "controllers" / f"{name}.{stages[-1]}.genome.json")
         assert genome.fitness == state.best_genome.fitness == metrics["controllers"][name]["best_fitness"]
-        assert runner.load_features(folder / "controllers" / f"{name}.features.json") == runner.make_features(
+        assert reach_experiment.load_features(folder / "controllers" / f"{name}.features.json") == reach_experiment.make_features(
             name, config, p)
     n = metrics["evaluation"]["n_reaches"]
     with np.load(folder / "evaluation" / "reference.npz") as saved:
@@ -201,7 +202,7 @@ def write_csv(path, rows, header="x,y"):
 def test_reach_writes_the_documented_json_and_agrees_with_the_evaluation(smoke, tmp_path):
     folder, _, m = smoke
     # the held-out targets and the figure target: the batch the evaluation ran, from the same start posture
-    targets = m["evaluation"]["targets_m"] + [list(runner.figure_target(runner.arm_params(
+    targets = m["evaluation"]["targets_m"] + [list(reach_experiment.figure_target(training.arm_params(
         runner.config_as_run(folder)), runner.config_as_run(folder)))]
     csv = write_csv(tmp_path / "targets.csv", targets)
     status, out, err = run_cli("reach", folder, "--targets", csv)
@@ -292,13 +293,13 @@ def test_list_shows_every_shipped_config_with_kind_and_description():
     lines = out.splitlines()
     assert status == 0 and len(lines) == len(cli.shipped_configs())
     for line, path in zip(lines, cli.shipped_configs()):
-        config = schema.parse_text(path.read_text())
+        config = experiment_config.parse_text(path.read_text())
         assert line.split()[:2] == [path.stem, config.experiment] and line.endswith(config.description)
 
 
 def test_config_doc_prints_the_key_table():
     status, out, _ = run_cli("config-doc")
-    assert status == 0 and out == schema.key_table("reach")
+    assert status == 0 and out == experiment_config.key_table("reach")
 
 
 def test_run_errors_are_one_line_with_status_2(smoke, tmp_path):

@@ -10,9 +10,10 @@ import tomllib
 
 import pytest
 
-from experiments import config as schema
+from experiments import config as experiment_config
+from experiments import reach_experiment, schema
 from experiments import datasets, tasks
-from experiments.config import ConfigError
+from experiments.schema import ConfigError
 from jaxneat import NEATConfig
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -20,18 +21,18 @@ CONFIGS = ROOT / "experiments" / "configs"
 
 
 def parse(text):
-    return schema.parse_text(text)
+    return experiment_config.parse_text(text)
 
 
 def error_of(text_or_dict):
     with pytest.raises(ConfigError) as info:
-        schema.parse(text_or_dict) if isinstance(text_or_dict, dict) else parse(text_or_dict)
+        experiment_config.parse(text_or_dict) if isinstance(text_or_dict, dict) else parse(text_or_dict)
     return str(info.value)
 
 
 def test_an_empty_config_is_the_defaults_and_they_validate():
     config = parse("")
-    assert config == schema.ReachConfig()
+    assert config == reach_experiment.ReachConfig()
     assert config.experiment == "reach"
     neat = config.controllers.position_angle.neat_config("p")
     assert (neat.num_inputs, neat.num_outputs) == (9, 3)  # theta + the target seen from three links
@@ -135,15 +136,15 @@ def test_constraints_between_keys():
 
 
 def test_the_recurrent_option_makes_the_neat_config_recurrent():
-    config = schema.parse_text("[controllers.angle_activation_working]\nrecurrent = true")
+    config = experiment_config.parse_text("[controllers.angle_activation_working]\nrecurrent = true")
     assert not config.controllers.angle_activation_working.neat_config("c").feed_forward
-    assert schema.parse_text("").controllers.angle_activation_working.neat_config("c").feed_forward
+    assert experiment_config.parse_text("").controllers.angle_activation_working.neat_config("c").feed_forward
     assert config.controllers.position_angle.neat_config("c").feed_forward
 
 
 def test_only_controllers_an_evaluated_combination_uses_are_trained():
     def plan(combinations, aa_in_the_loop="neat"):
-        config = schema.resolve("[controllers.angle_activation_paper]\nenabled = true", assignments=[
+        config = experiment_config.resolve("[controllers.angle_activation_paper]\nenabled = true", assignments=[
             f"evaluation.combinations={json.dumps(combinations)}",
             f"controllers.angle_activation_working.stages.0.position_angle={aa_in_the_loop}"])
         return list(config.trained_controllers()), config.skipped_controllers()
@@ -160,17 +161,17 @@ def test_only_controllers_an_evaluated_combination_uses_are_trained():
 def test_a_partial_table_keeps_the_defaults_of_its_parent():
     config = parse("[controllers.angle_activation_paper]\nenabled = true\nneat = { pop_size = 30 }")
     paper = config.controllers.angle_activation_paper
-    assert paper.enabled and paper.features == schema._PAPER_AA.features and paper.stages == schema._PAPER_AA.stages
+    assert paper.enabled and paper.features == reach_experiment._PAPER_AA.features and paper.stages == reach_experiment._PAPER_AA.stages
     assert paper.neat == {"preset": "paper", "pop_size": 30}
     working = parse("[controllers.position_angle]\nneat = { pop_size = 30 }").controllers.position_angle
-    assert working.neat == {**schema.PositionAngleControllerConfig().neat, "pop_size": 30}  # merged with defaults
+    assert working.neat == {**reach_experiment.PositionAngleControllerConfig().neat, "pop_size": 30}  # merged with defaults
     stage = parse("[[controllers.position_angle.stages]]\ngenerations = 7").controllers.position_angle.stages
-    assert stage == (schema.StageConfig(generations=7),)
+    assert stage == (reach_experiment.StageConfig(generations=7),)
 
 
 def test_set_overrides_are_toml_literals_on_dotted_paths():
     text = "[evaluation]\nn_targets = 5"
-    config = schema.resolve(text, seed=3, assignments=[
+    config = experiment_config.resolve(text, seed=3, assignments=[
         "evaluation.n_targets=7", "controllers.position_angle.stages.0.generations=2",
         "evaluation.combinations=['reference']", "arm.integrator=rk4", 'description="a b"',
         "controllers.position_angle.neat.pop_size=20", "controllers.angle_activation_paper.enabled=true"])
@@ -195,17 +196,17 @@ def test_set_overrides_are_toml_literals_on_dotted_paths():
 ])
 def test_bad_set_overrides_are_errors(assignment, message):
     with pytest.raises(ConfigError) as info:
-        schema.resolve("", assignments=[assignment])
+        experiment_config.resolve("", assignments=[assignment])
     assert str(info.value).startswith(message)
 
 
 def test_the_config_as_run_round_trips_through_json():
-    config = schema.resolve((CONFIGS / "smoke.toml").read_text(), assignments=["evaluation.n_targets=4"])
-    again = schema.parse(json.loads(json.dumps(schema.to_dict(config))))
+    config = experiment_config.resolve((CONFIGS / "smoke.toml").read_text(), assignments=["evaluation.n_targets=4"])
+    again = experiment_config.parse(json.loads(json.dumps(schema.to_dict(config))))
     assert again == config
     assert schema.differences(schema.to_dict(config), schema.to_dict(again)) == []
-    changed = schema.to_dict(schema.resolve("", assignments=["evaluation.n_targets=4", "seed=2"]))
-    assert schema.differences(schema.to_dict(schema.parse({})), changed) == ["evaluation.n_targets", "seed"]
+    changed = schema.to_dict(experiment_config.resolve("", assignments=["evaluation.n_targets=4", "seed=2"]))
+    assert schema.differences(schema.to_dict(experiment_config.parse({})), changed) == ["evaluation.n_targets", "seed"]
 
 
 def test_shipped_configs_parse_and_describe_themselves():
@@ -218,7 +219,7 @@ def test_shipped_configs_parse_and_describe_themselves():
 
 def test_quick_is_the_defaults():
     quick = parse((CONFIGS / "quick.toml").read_text())
-    assert quick == dataclasses.replace(schema.ReachConfig(), description=quick.description)
+    assert quick == dataclasses.replace(reach_experiment.ReachConfig(), description=quick.description)
 
 
 def test_paper_config_trains_the_faithful_design_side_by_side():
@@ -234,21 +235,23 @@ def test_paper_config_trains_the_faithful_design_side_by_side():
         paper.evaluation.combinations)
 
 
-def test_dataset_sections_are_keyword_parameters_of_their_builders():
+def test_dataset_sections_are_keyword_parameters_of_their_builders_with_the_same_defaults():
     builders = {"position_angle": datasets.position_angle_paper,
                 "angle_activation_working": datasets.angle_activation_working,
                 "angle_activation_paper": datasets.angle_activation_paper,
                 "closed_loop_reaches": datasets.closed_loop_reaches}
-    assert {f.name for f in dataclasses.fields(schema.ReachDatasetsConfig)} == set(builders)
+    assert {f.name for f in dataclasses.fields(reach_experiment.ReachDatasetsConfig)} == set(builders)
     for name, builder in builders.items():
         parameters = inspect.signature(builder).parameters
-        for field in dataclasses.fields(getattr(schema, type(getattr(schema.ReachDatasetsConfig(), name)).__name__)):
+        table = getattr(reach_experiment.ReachDatasetsConfig(), name)
+        for field in dataclasses.fields(table):
             assert field.name in parameters, (name, field.name)
             assert parameters[field.name].kind is inspect.Parameter.KEYWORD_ONLY
+            assert parameters[field.name].default == getattr(table, field.name), (name, field.name)  # one default
 
 
 def test_every_key_has_a_doc_and_its_default_is_a_toml_literal_of_it():
-    rows = schema.key_rows(schema.ReachConfig)
+    rows = schema.key_rows(reach_experiment.ReachConfig)
     assert len({key for key, _, _ in rows}) == len(rows)
     for key, default, doc in rows:
         assert doc and "\n" not in doc, key
@@ -265,6 +268,6 @@ def test_the_documented_key_tables_are_up_to_date_with_the_schemas(kind):
     text = (ROOT / "docs" / "configuration.md").read_text()
     match = re.search(rf"<!-- config-keys: {kind} -->\n(.*?)<!-- end config-keys: {kind} -->", text, flags=re.S)
     assert match, f"docs/configuration.md lacks the generated key table of the {kind} experiment"
-    assert match.group(1) == schema.key_table(kind), (
+    assert match.group(1) == experiment_config.key_table(kind), (
         f"docs/configuration.md's {kind} table is stale: regenerate it with `python -m experiments config-doc "
         f"--experiment {kind}`")

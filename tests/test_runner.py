@@ -7,7 +7,8 @@ import pathlib
 import numpy as np
 import pytest
 
-from experiments import config as schema
+from experiments import config as experiment_config
+from experiments import reach_experiment, runfolder, training
 from experiments import runner
 
 SMOKE = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs" / "smoke.toml"
@@ -24,8 +25,8 @@ def without_times(value):
 
 def start(folder, text, resume=False, assignments=()):
     assignments = ["figures.enabled=false", *assignments]  # figures: tests/test_cli.py
-    config = schema.resolve(text, assignments=assignments)
-    runner.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, assignments=assignments,
+    config = experiment_config.resolve(text, assignments=assignments)
+    runfolder.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, assignments=assignments,
                    resume=resume)
 
 
@@ -53,7 +54,7 @@ def uninterrupted(tmp_path_factory):
 def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted, stop):
     text = SMOKE.read_text()
     start(tmp_path, text)
-    with pytest.raises(runner.Interrupted):
+    with pytest.raises(runfolder.Interrupted):
         runner.run(tmp_path, echo=lambda line: None, stop_after_generations=stop)
     assert not json.loads((tmp_path / "metrics.json").read_text())["complete"]
     lines = []
@@ -86,7 +87,7 @@ def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterru
     start(straight, text, assignments=RECURRENT)
     runner.run(straight, echo=lambda line: None)
     start(resumed, text, assignments=RECURRENT)
-    with pytest.raises(runner.Interrupted):
+    with pytest.raises(runfolder.Interrupted):
         runner.run(resumed, echo=lambda line: None, stop_after_generations=3)
     lines = []
     start(resumed, text, resume=True, assignments=RECURRENT)
@@ -105,8 +106,8 @@ def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterru
     # the reach command's policy (loaded genome, one network) on the evaluation's batch of targets: the same
     # reaches; float32 rounding of another batch layout, as in tests/test_cli.py
     config = runner.config_as_run(straight)
-    targets = metrics["evaluation"]["targets_m"] + [list(runner.figure_target(runner.arm_params(config), config))]
-    again = runner.reach_targets(straight, targets)
+    targets = metrics["evaluation"]["targets_m"] + [list(reach_experiment.figure_target(training.arm_params(config), config))]
+    again = reach_experiment.reach_targets(straight, targets)
     for row, expected in zip(again["targets"], evaluated["targets"]):
         assert row["final_error_m"] == pytest.approx(expected["final_error_m"], rel=1e-5, abs=1e-7)
 
@@ -114,9 +115,9 @@ def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterru
 def test_resume_refuses_another_config(tmp_path):
     text = SMOKE.read_text()
     start(tmp_path, text)
-    with pytest.raises(runner.RunError, match="differs .* at: seed"):
+    with pytest.raises(runfolder.RunError, match="differs .* at: seed"):
         start(tmp_path, "seed = 4\n" + text, resume=True)
-    with pytest.raises(runner.RunError, match="exists and is not empty"):
+    with pytest.raises(runfolder.RunError, match="exists and is not empty"):
         start(tmp_path, text)
 
 
@@ -127,7 +128,7 @@ def test_restart_fitness_clears_stagnation_and_the_best_genome():
     state = neat.init(0)
     for _ in range(3):
         state, _ = neat.tell(state, np.linspace(0.0, 1.0, 20))
-    fresh = runner.restart_fitness(state)
+    fresh = training.restart_fitness(state)
     assert state.best_genome.fitness == 1.0 and fresh.best_genome is None
     assert np.all(fresh.species.best_fitness == -np.inf) and np.all(fresh.species.last_improved == state.generation)
     assert fresh.population is state.population and fresh.rng_state == state.rng_state

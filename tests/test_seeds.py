@@ -7,15 +7,16 @@ import pathlib
 import numpy as np
 import pytest
 
-from experiments import config as schema
+from experiments import config as experiment_config
+from experiments import reach_experiment, runfolder, schema
 from experiments import runner, seeds, stats
 
 SMOKE = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs" / "smoke.toml"
 
 
 def prepare(folder, text, resume=False):
-    config = schema.resolve(text, assignments=["figures.enabled=false", "seeds=[0, 1]"])
-    runner.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, resume=resume)
+    config = experiment_config.resolve(text, assignments=["figures.enabled=false", "seeds=[0, 1]"])
+    runfolder.prepare(folder, config, config_name="smoke", source=str(SMOKE), source_text=text, resume=resume)
     return config
 
 
@@ -25,7 +26,7 @@ def two_seeds(tmp_path_factory):
     folder = tmp_path_factory.mktemp("seeds")
     text = SMOKE.read_text()
     prepare(folder, text)
-    with pytest.raises(runner.Interrupted):
+    with pytest.raises(runfolder.Interrupted):
         runner.run(folder, echo=lambda line: None, stop_after_generations=9)  # seed 0 has 7 generations
     lines = []
     prepare(folder, text, resume=True)
@@ -38,7 +39,7 @@ def test_every_seed_is_a_complete_run_and_the_resume_skips_finished_seeds(two_se
     assert "seed 0: complete before, skipped (seeds/seed0)" in lines
     assert any(line.startswith("[seed 1] [position_angle 0_regression] resumed from") for line in lines)
     for seed in (0, 1):
-        sub = runner.read_json(seeds.seed_folder(folder, seed) / "metrics.json")
+        sub = runfolder.read_json(seeds.seed_folder(folder, seed) / "metrics.json")
         assert sub["complete"] and sub["seed"] == seed
         assert runner.config_as_run(seeds.seed_folder(folder, seed)).seeds == ()
     assert metrics["complete"] and metrics["seeds"] == [0, 1]
@@ -63,7 +64,7 @@ def test_the_statistics_over_seeds_are_the_t_intervals_of_the_seed_rows(two_seed
     assert over["reference"]["median_error_m"]["ci"] == 0.0
     table = (folder / seeds.TABLE).read_text()
     assert table.splitlines()[0] == ("| combination | held % | median mm | p95 mm | held % seed 0 | held % seed 1 |")
-    assert table.rstrip() in runner.summary(folder)  # `show` prints it
+    assert table.rstrip() in runfolder.summary(folder)  # `show` prints it
 
 
 def test_reach_on_a_multi_seed_run_reports_every_seed_and_the_pool(two_seeds):
@@ -73,14 +74,14 @@ def test_reach_on_a_multi_seed_run_reports_every_seed_and_the_pool(two_seeds):
     assert [entry["seed"] for entry in result["per_seed"]] == [0, 1]
     assert result["summary"]["n"] == 4 and result["summary"]["n_unreachable"] == 0 and len(result["targets"]) == 4
     assert [row["seed"] for row in result["targets"]] == [0, 0, 1, 1]
-    alone = runner.reach_targets(seeds.seed_folder(folder, 1), targets)
+    alone = reach_experiment.reach_targets(seeds.seed_folder(folder, 1), targets)
     assert result["per_seed"][1]["summary"] == alone["summary"]  # the same program on the same device
 
 
 def test_seeds_config_errors():
     with pytest.raises(schema.ConfigError, match=r"^seeds: must be distinct"):
-        schema.parse({"experiment": "reach", "seeds": [1, 1]})
+        experiment_config.parse({"experiment": "reach", "seeds": [1, 1]})
     with pytest.raises(schema.ConfigError, match=r"^seeds.1: must be >= 0"):
-        schema.parse({"experiment": "reach", "seeds": [1, -2]})
+        experiment_config.parse({"experiment": "reach", "seeds": [1, -2]})
     with pytest.raises(schema.ConfigError, match=r"^seed: set by seeds"):
-        schema.parse({"experiment": "reach", "seeds": [0, 1], "seed": 3})
+        experiment_config.parse({"experiment": "reach", "seeds": [0, 1], "seed": 3})

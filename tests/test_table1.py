@@ -9,7 +9,8 @@ import jax
 import numpy as np
 import pytest
 
-from experiments import config as schema
+from experiments import config as experiment_config
+from experiments import runfolder, schema
 from experiments import runner, stats, table1
 from experiments.datasets import Dataset
 from jaxneat import NEAT
@@ -92,19 +93,19 @@ def test_a_small_batched_sweep_equals_its_runs_alone():
 
 
 def test_the_table1_config_is_validated():
-    shipped = schema.parse_text((CONFIGS / "table1.toml").read_text())
+    shipped = experiment_config.parse_text((CONFIGS / "table1.toml").read_text())
     assert isinstance(shipped, table1.Table1Config)
     assert (shipped.sizes, shipped.generations) == ((50, 100, 150, 200, 300, 500), 150) and shipped.seeds >= 10
     with pytest.raises(schema.ConfigError, match=r"^generatons: unknown key \(did you mean generations\?\)"):
-        schema.parse({"experiment": "table1", "generatons": 5})
+        experiment_config.parse({"experiment": "table1", "generatons": 5})
     with pytest.raises(schema.ConfigError, match=r"^dataset.n_target: unknown key"):
-        schema.parse({"experiment": "table1", "dataset": {"n_target": 5}})
+        experiment_config.parse({"experiment": "table1", "dataset": {"n_target": 5}})
     with pytest.raises(schema.ConfigError, match=r"^neat.pop_size: set by sizes"):
-        schema.parse({"experiment": "table1", "neat": {"pop_size": 5}})
+        experiment_config.parse({"experiment": "table1", "neat": {"pop_size": 5}})
     with pytest.raises(schema.ConfigError, match=r"^sizes: must be distinct"):
-        schema.parse({"experiment": "table1", "sizes": [50, 50]})
+        experiment_config.parse({"experiment": "table1", "sizes": [50, 50]})
     with pytest.raises(schema.ConfigError, match=r"^neat.weight_mutate_rat"):
-        schema.parse({"experiment": "table1", "neat": {"weight_mutate_rat": 0.5}})
+        experiment_config.parse({"experiment": "table1", "neat": {"weight_mutate_rat": 0.5}})
 
 
 TINY = """experiment = "table1"
@@ -123,35 +124,35 @@ enabled = false
 
 
 def test_a_tiny_table1_run_resumes_bit_for_bit(tmp_path):
-    config = schema.parse_text(TINY)
+    config = experiment_config.parse_text(TINY)
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     for folder in (whole, parts):
-        runner.prepare(folder, config, config_name="tiny", source="test", source_text=TINY)
+        runfolder.prepare(folder, config, config_name="tiny", source="test", source_text=TINY)
     runner.run(whole, echo=lambda line: None)
     lines = []
-    with pytest.raises(runner.Interrupted):
+    with pytest.raises(runfolder.Interrupted):
         runner.run(parts, echo=lines.append, stop_after_generations=3)  # after generation 3: checkpoint at 2
-    runner.prepare(parts, config, config_name="tiny", source="test", source_text=TINY, resume=True)
+    runfolder.prepare(parts, config, config_name="tiny", source="test", source_text=TINY, resume=True)
     runner.run(parts, echo=lines.append)
     assert any("resumed from checkpoints/gen0002 at generation 2" in line for line in lines)
     assert sum("[table1] gen " in line for line in lines) == 3 + 2  # one line per generation
-    assert runner.read_json(whole / "history.json") == runner.read_json(parts / "history.json")
-    metrics = runner.read_json(parts / "metrics.json")
+    assert runfolder.read_json(whole / "history.json") == runfolder.read_json(parts / "history.json")
+    metrics = runfolder.read_json(parts / "metrics.json")
     assert metrics["complete"] and [row["size"] for row in metrics["table1"]["rows"]] == [12, 16]
     assert (parts / "table1.md").read_text() == (whole / "table1.md").read_text()
-    assert (parts / "table1.md").read_text().rstrip() in runner.summary(parts)  # `show` prints the table
+    assert (parts / "table1.md").read_text().rstrip() in runfolder.summary(parts)  # `show` prints the table
     assert sorted(p.name for p in (parts / "checkpoints").iterdir()) == ["gen0004", "latest.json"]
     # Ctrl-C (a KeyboardInterrupt, here from the progress output) after generation 3: saved, though not due
     stopped = tmp_path / "stopped"
-    runner.prepare(stopped, config, config_name="tiny", source="test", source_text=TINY)
+    runfolder.prepare(stopped, config, config_name="tiny", source="test", source_text=TINY)
 
     def ctrl_c_after_generation_3(line):
         if line.startswith("[table1] gen   2/"):
             raise KeyboardInterrupt
 
-    with pytest.raises(runner.Stopped, match=r"^in stage evolve at generation 3, saved in checkpoints/gen0003$"):
+    with pytest.raises(runfolder.Stopped, match=r"^in stage evolve at generation 3, saved in checkpoints/gen0003$"):
         runner.run(stopped, echo=ctrl_c_after_generation_3)
     lines = []
     runner.run(stopped, echo=lines.append)
     assert "[table1] resumed from checkpoints/gen0003 at generation 3" in lines
-    assert runner.read_json(whole / "history.json") == runner.read_json(stopped / "history.json")
+    assert runfolder.read_json(whole / "history.json") == runfolder.read_json(stopped / "history.json")

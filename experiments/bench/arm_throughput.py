@@ -77,7 +77,7 @@ def mjcf(p):
 
 
 def mujoco_steps_per_second(mujoco, batch, repeats, physics_steps_per_call, threads):
-    from mujoco import rollout
+    from mujoco import rollout  # optional (the bench extra): imported only here
 
     p = jaxarm.default_params()
     model = mujoco.MjModel.from_xml_string(mjcf(p))

@@ -73,7 +73,7 @@ def jaxneat_run(pop_size: int, generations: int, seed: int = 0) -> dict:
 
 def neat_python_run(pop_size: int, generations: int, seed: int = 0) -> np.ndarray:
     """Seconds per generation of neat-python's stock XOR config (fitness 4 - sum (o - t)^2)."""
-    import neat
+    import neat  # optional (the bench extra): imported only by the comparison that needs it
 
     config = neat_python_config(pop_size)
     inputs = XOR_X.tolist()

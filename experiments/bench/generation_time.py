@@ -82,7 +82,7 @@ def jaxneat_generations(task, pop_size, warmup, generations, seed=0):
 def neat_python_generations(task, pop_size, warmup, generations, eval_sample=None, seed=0):
     """(eval seconds, reproduction seconds) per measured generation; eval scaled up from ``eval_sample``
     genomes when given."""
-    import neat
+    import neat  # optional (the bench extra): imported only by the comparison that needs it
 
     if task == "xor":
         config = neat_python_config(pop_size)

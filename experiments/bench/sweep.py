@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from experiments import datasets, table1
-from experiments.runner import arm_params
+from experiments.training import arm_params
 from jaxneat import NEAT
 from jaxneat.batch import NEATBatch
 

@@ -151,7 +151,7 @@ min_species_size   = 1
 
 
 def neat_python_config(pop_size: int):
-    import neat
+    import neat  # optional (the bench extra): imported only by the comparison that needs it
 
     with tempfile.NamedTemporaryFile("w", suffix=".ini", delete=False) as f:
         f.write(NEAT_PYTHON_XOR_CONFIG.format(pop_size=pop_size))
@@ -163,7 +163,7 @@ def neat_python_config(pop_size: int):
 
 
 def run_neat_python(config, seed: int, criterion: str, max_generations: int) -> Outcome:
-    import neat
+    import neat  # optional (the bench extra): imported only by the comparison that needs it
 
     start = time.perf_counter()
     found = []
