@@ -552,17 +552,22 @@ def test_every_public_function_works_under_jit_vmap_and_grad(p64):
     batch = tuple(x + s * jnp.ones((8,) + x.shape) for x, s in zip(point, spread))
     item = tuple(x[3] for x in batch)
     h = 1e-6
-    # Eager vmap and grad (op by op) keep this test fast; jit is exercised by every other test.
-    for name, function in outputs.items():
-        np.testing.assert_allclose(jax.vmap(function)(*batch)[3], function(*item), rtol=1e-12, atol=1e-15,
-                                   err_msg=name)
+
+    def check(function):
+        """Batched value at item 3, the value alone, the gradient's directional derivative and the two
+        perturbed totals: one jitted program per function (op-by-op eager grads dispatch thousands of ops)."""
         total = lambda t, w, a: jnp.sum(function(t, w, a))  # noqa: E731
         gradient = jax.grad(total, argnums=(0, 1, 2))(*point)
+        return (jax.vmap(function)(*batch)[3], function(*item), gradient,
+                sum(jnp.vdot(g, d) for g, d in zip(gradient, directions)),
+                total(*(x + h * d for x, d in zip(point, directions))),
+                total(*(x - h * d for x, d in zip(point, directions))))
+
+    for name, function in outputs.items():
+        batched, alone, gradient, directional, plus, minus = jax.jit(check, static_argnums=0)(function)
+        np.testing.assert_allclose(batched, alone, rtol=1e-12, atol=1e-15, err_msg=name)
         assert all(np.all(np.isfinite(np.asarray(g))) for g in gradient), name
-        directional = sum(float(jnp.vdot(g, d)) for g, d in zip(gradient, directions))
-        plus = total(*(x + h * d for x, d in zip(point, directions)))
-        minus = total(*(x - h * d for x, d in zip(point, directions)))
-        assert directional == pytest.approx(float(plus - minus) / (2 * h), rel=1e-5, abs=1e-6), name
+        assert float(directional) == pytest.approx(float(plus - minus) / (2 * h), rel=1e-5, abs=1e-6), name
     assert float(jnp.abs(outputs["passive_muscle_force"](*point)).max()) > 0
     assert float(jnp.abs(outputs["joint_damping_and_limit_torques"](*point)).max()) > 1.0
 
