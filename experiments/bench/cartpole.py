@@ -60,7 +60,7 @@ def make_env(choice: str):
             import gymnax
         except ImportError:
             if choice == "gymnax":
-                raise SystemExit("error: --env gymnax: gymnax is not installed (pip install '.[envs]')") from None
+                _fail("--env gymnax: gymnax is not installed (pip install '.[envs]')")
         else:
             env, env_params = gymnax.make("CartPole-v1")
             return env, env_params, f"gymnax {importlib.metadata.version('gymnax')} CartPole-v1"
@@ -233,7 +233,7 @@ def summarise(runs: list[dict]) -> dict:
 
 def format_table(summaries: dict[str, dict]) -> str:
     base = summaries.get("jaxneat")
-    ms = lambda s: f"{1e3 * s:.1f}"
+    ms = lambda s: f"{1e3 * s:.1f}" if np.isfinite(s) else "-"
     header = (f"{'library':<9}{'compiles':>10}{'wall 1st s':>12}{'x':>6}{'wall next s':>13}{'x':>6}"
               f"{'median gen ms':>15}{'x':>6}{'solved':>8}{'gens to solve':>15}{'wall to solve s':>17}{'x':>6}"
               f"{'best return':>13}")
@@ -279,8 +279,8 @@ def main(argv=None) -> None:
     if min(args.generations, args.seeds, args.episodes) < 1:
         _fail(f"--generations, --seeds and --episodes must be >= 1, got {args.generations}, {args.seeds}, "
               f"{args.episodes}")
-    if args.pop < 2 or args.pop % 2:
-        _fail(f"--pop must be an even number >= 2 (OpenAI-ES samples antithetic pairs), got {args.pop}")
+    if args.pop < 2 or (args.pop % 2 and "OpenES" in args.libraries):
+        _fail(f"--pop must be >= 2, and even for OpenES (antithetic pairs), got {args.pop}")
     if args.env not in ("auto", "gymnax", "builtin"):
         _fail(f"--env must be auto, gymnax or builtin, got {args.env!r}")
     unknown = [name for name in args.libraries if name not in LIBRARIES]
