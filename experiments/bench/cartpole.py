@@ -44,7 +44,7 @@ import numpy as np
 
 from experiments.envs.cart_pole import CartPole
 from experiments.runner import write_json
-from jaxneat import NEAT, NEATConfig, ConfigError, evaluate_episodes
+from jaxneat import NEAT, NEATConfig, ConfigError, episode_returns
 
 SOLVED_RETURN = 475.0  # CartPole-v1's reward threshold in Gym and gymnax
 MAX_STEPS = 500  # CartPole-v1's episode length
@@ -75,8 +75,10 @@ def make_env(choice: str):
 
 @functools.partial(jax.jit, static_argnames=("env", "num_episodes"))
 def neat_fitness(nets, key, env_params, *, env, num_episodes: int):
+    """(fitness (P,): the mean return, as ``jaxneat.envs.evaluate_episodes`` gives it; the longest episode)."""
     TRACES["jaxneat"] += 1
-    return evaluate_episodes(nets, env, env_params, key, num_episodes=num_episodes, max_steps=MAX_STEPS)
+    returns = episode_returns(nets, env, env_params, key, num_episodes=num_episodes, max_steps=MAX_STEPS)
+    return jnp.mean(returns, axis=1), jnp.max(returns)
 
 
 def jaxneat_run(config: NEATConfig, env, env_params, seed: int, generations: int, episodes: int) -> dict:
@@ -85,26 +87,28 @@ def jaxneat_run(config: NEATConfig, env, env_params, seed: int, generations: int
     neat = NEAT(config)
     state = neat.init(seed)
     split = {"networks": [], "fitness": [], "tell": []}
-    best, grown = [], 0
+    best, loop_steps, grown = [], [], 0
     for _ in range(generations):
         begin = time.perf_counter()
         nets = neat.networks(state)
         built = time.perf_counter()
-        fitness = np.asarray(neat_fitness(nets, neat.generation_key(state), env_params, env=env,
-                                          num_episodes=episodes))
+        fitness, longest = neat_fitness(nets, neat.generation_key(state), env_params, env=env,
+                                        num_episodes=episodes)
+        fitness = np.asarray(fitness)
         evaluated = time.perf_counter()
         state, info = neat.tell(state, fitness)
         told = time.perf_counter()
         for part, seconds in (("networks", built - begin), ("fitness", evaluated - built), ("tell", told - evaluated)):
             split[part].append(seconds)
         best.append(float(fitness.max()))
+        loop_steps.append(int(longest))
         grown += info["grown_nodes"] + info["grown_conns"]
     wall = time.perf_counter() - start
     generation = np.sum([split[p] for p in split], axis=0)
     pop = state.population
     return {"library": "jaxneat", "seed": seed, "compiles": TRACES["jaxneat"] - before, "wall_s": wall,
             "setup_s": wall - float(generation.sum()), "generation_s": generation.tolist(),
-            "split_s": split, "best_return": best,
+            "split_s": split, "best_return": best, "loop_steps": loop_steps,
             "capacity_growths": grown, "capacities": [pop.node_capacity, pop.conn_capacity],
             "final_hidden_mean": float(pop.hidden_count().mean())}
 
@@ -146,15 +150,17 @@ def mlp_episode_return(weights: dict, env, env_params, key):
 
 @functools.partial(jax.jit, static_argnames=("strategy", "env", "num_episodes"))
 def es_generation(strategy, es_state, es_params, key, env_params, *, env, num_episodes: int):
-    """One generation: ask, the (P,) mean returns over episodes shared by the population, tell."""
+    """One generation: ask, the (P,) mean returns over episodes shared by the population, tell; (state, mean
+    returns, the longest episode)."""
     TRACES[_es_name(strategy)] += 1
     ask_key, episode_key, tell_key = jax.random.split(key, 3)
     population, es_state = strategy.ask(ask_key, es_state, es_params)
     episode_keys = jax.random.split(episode_key, num_episodes)
     returns = jax.vmap(lambda w: jax.vmap(lambda k: mlp_episode_return(w, env, env_params, k))(episode_keys))(
-        population).mean(axis=1)
-    es_state, _ = strategy.tell(tell_key, population, -returns, es_state, es_params)
-    return es_state, returns
+        population)
+    fitness = jnp.mean(returns, axis=1)
+    es_state, _ = strategy.tell(tell_key, population, -fitness, es_state, es_params)
+    return es_state, fitness, jnp.max(returns)
 
 
 def _es_name(strategy) -> str:
@@ -183,17 +189,19 @@ def evosax_run(strategy, env, env_params, seed: int, generations: int, episodes:
     # returns a strongly typed value, see make_strategies).
     es_state = jax.tree.map(lambda a: jnp.asarray(a, a.dtype),
                             strategy.init(init_key, mlp_zeros(4, 2), es_params))
-    seconds, best = [], []
+    seconds, best, loop_steps = [], [], []
     for generation in range(generations):
         begin = time.perf_counter()
-        es_state, returns = es_generation(strategy, es_state, es_params, jax.random.fold_in(key, generation),
+        es_state, returns, longest = es_generation(strategy, es_state, es_params, jax.random.fold_in(key, generation),
                                           env_params, env=env, num_episodes=episodes)
         returns = np.asarray(returns)
         seconds.append(time.perf_counter() - begin)
         best.append(float(returns.max()))
+        loop_steps.append(int(longest))
     wall = time.perf_counter() - start
     return {"library": name, "seed": seed, "compiles": TRACES[name] - before, "wall_s": wall,
-            "setup_s": wall - float(np.sum(seconds)), "generation_s": seconds, "best_return": best}
+            "setup_s": wall - float(np.sum(seconds)), "generation_s": seconds, "best_return": best,
+            "loop_steps": loop_steps}
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -214,12 +222,18 @@ def summarise(runs: list[dict]) -> dict:
     solves = [solve_point(r) for r in runs]
     solved = [s for s in solves if s[0] is not None]
     steady = [float(np.median(r["generation_s"][1:])) for r in runs if len(r["generation_s"]) > 1]
+    # Evaluation seconds per step of the episode loop (which runs until the population's longest episode ends):
+    # the evaluation's cost with the episode lengths, which evolution sets, taken out.
+    per_step = [float(np.median(np.asarray(r["split_s"]["fitness"] if "split_s" in r else r["generation_s"])[1:]
+                                / np.asarray(r["loop_steps"][1:]))) for r in runs if len(r["generation_s"]) > 1]
     summary = {
         "seeds": len(runs),
         "compiles": [r["compiles"] for r in runs],
         "wall_first_s": runs[0]["wall_s"],
         "wall_next_s": float(np.mean([r["wall_s"] for r in runs[1:]])) if len(runs) > 1 else float("nan"),
         "steady_generation_s": float(np.median(steady)) if steady else float("nan"),
+        "steady_loop_step_s": float(np.median(per_step)) if per_step else float("nan"),
+        "mean_loop_steps": float(np.mean([np.mean(r["loop_steps"]) for r in runs])),
         "solved": len(solved),
         "generations_to_solve": float(np.mean([s[0] for s in solved])) if solved else float("nan"),
         "wall_to_solve_s": float(np.mean([s[1] for s in solved])) if solved else float("nan"),
@@ -234,8 +248,9 @@ def summarise(runs: list[dict]) -> dict:
 def format_table(summaries: dict[str, dict]) -> str:
     base = summaries.get("jaxneat")
     ms = lambda s: f"{1e3 * s:.1f}" if np.isfinite(s) else "-"
+    us = lambda s: f"{1e6 * s:.0f}" if np.isfinite(s) else "-"
     header = (f"{'library':<9}{'compiles':>10}{'wall 1st s':>12}{'x':>6}{'wall next s':>13}{'x':>6}"
-              f"{'median gen ms':>15}{'x':>6}{'solved':>8}{'gens to solve':>15}{'wall to solve s':>17}{'x':>6}"
+              f"{'median gen ms':>15}{'x':>6}{'eval us/step':>14}{'x':>6}{'solved':>8}{'gens to solve':>15}{'wall to solve s':>17}{'x':>6}"
               f"{'best return':>13}")
     lines = [header, "-" * len(header)]
     ratio = lambda key, s: (f"{s[key] / base[key]:.2f}" if base and base is not s and np.isfinite(s[key])
@@ -247,7 +262,8 @@ def format_table(summaries: dict[str, dict]) -> str:
         wall_next = f"{s['wall_next_s']:.2f}" if np.isfinite(s["wall_next_s"]) else "-"
         lines.append(f"{name:<9}{compiles:>10}{s['wall_first_s']:>12.2f}{ratio('wall_first_s', s):>6}{wall_next:>13}"
                      f"{ratio('wall_next_s', s):>6}{ms(s['steady_generation_s']):>15}"
-                     f"{ratio('steady_generation_s', s):>6}{s['solved']:>4}/{s['seeds']:<3}{solved_in:>15}"
+                     f"{ratio('steady_generation_s', s):>6}{us(s['steady_loop_step_s']):>14}"
+                     f"{ratio('steady_loop_step_s', s):>6}{s['solved']:>4}/{s['seeds']:<3}{solved_in:>15}"
                      f"{wall_solve:>17}{ratio('wall_to_solve_s', s):>6}{s['best_return']:>13.1f}")
     if base and base.get("steady_split_s"):
         split = base["steady_split_s"]
@@ -255,7 +271,8 @@ def format_table(summaries: dict[str, dict]) -> str:
                      f"{ms(split['fitness'])} (device), tell {ms(split['tell'])} (host)")
     lines.append("compiles per seed; wall: a whole run, compiles included, of the first seed (a new process) and "
                  "the mean of the next seeds (compiled code reused); x: evosax / jaxneat; median gen: over every "
-                 "seed's generations after the first; gens and wall to solve: mean over the solved seeds; best "
+                 "seed's generations after the first; eval us/step: the evaluation's median time per step of the "
+                 "episode loop (it runs until the population's longest episode ends); gens and wall to solve: mean over the solved seeds; best "
                  "return: mean over seeds of the run's best generation")
     return "\n".join(lines)
 
