@@ -8,20 +8,25 @@ a controller's fitness is its mean return over ``--episodes`` episodes of at mos
 drawn from the generation's key and shared by the whole population; the action is the argmax of two
 outputs.
 
-- jaxneat: the ``paper`` preset (4 inputs, 2 outputs), fitness ``jaxneat.envs.evaluate_episodes`` with
-  ``NEAT.generation_key``; each generation is split into networks (host: the device arrays), fitness (the
-  jitted episodes, until the fitness is on the host) and ``tell`` (host: reproduction).
+- jaxneat: the ``paper`` preset (``--preset``; 4 inputs, 2 outputs), fitness the mean of
+  ``jaxneat.envs.episode_returns`` (what ``evaluate_episodes`` gives) with ``NEAT.generation_key``; each
+  generation is split into networks (host: the device arrays), fitness (the jitted episodes, until the
+  fitness is on the host) and ``tell`` (host: reproduction).
 - evosax: an MLP 4-16-2 (tanh hidden layer, 114 weights, mean initialised to zero), one jitted
-  ask-evaluate-tell step per generation over the same episodes (the same key scheme as
-  ``jaxneat.envs``), SNES with evosax's defaults and OpenAI-ES with Adam (learning rate 0.05) and a fixed
-  noise standard deviation of 0.1 (evosax's defaults, SGD at 1e-3 and 1.0, learn nothing here in 100
-  generations); the fitness handed to evosax is the negated return (evosax minimises).
+  ask-evaluate-tell step per generation over the same episodes (the same key scheme as ``jaxneat.envs``),
+  SNES with evosax's defaults and OpenAI-ES with Adam (learning rate 0.05) and a fixed noise standard
+  deviation of 0.1 (set here, not tuned; evosax's defaults are SGD at 1e-3 and 1.0); the fitness handed to
+  evosax is the negated return (evosax minimises).
 
 Compiles are traces of each library's jitted function (a Python counter inside it), counted per seed: the
 first seed pays the compiles of a new process, later seeds reuse the compiled code. Solved: the best
-controller of a generation has a mean return >= 475 (gymnax's and Gym's ``CartPole-v1`` reward threshold);
-"gens to solve" counts the initial population as generation 1, "wall to solve" is the wall time up to the
-end of that generation, compiles included. Steady state: the median generation after the first.
+controller of a generation has a mean return >= 475 over that generation's episodes (the reward threshold of
+Gymnasium's ``CartPole-v1``, which Gymnasium judges over 100 episodes; gymnax defines none); "gens to
+solve" counts the initial population as generation 1, "wall to solve" is the wall time up to the end of that
+generation, compiles included. Steady state: the median generation after the first. The episode loop runs
+until the population's longest episode ends, so a generation's time depends on how well the population
+balances; "eval us/step" divides the evaluation time by the loop's steps to compare the libraries' cost of
+one step of all P x episodes.
 
     python -m experiments.bench.cartpole                          # 3 seeds, 100 generations, pop 150
     python -m experiments.bench.cartpole --generations 3 --seeds 1   # smoke check
@@ -46,7 +51,7 @@ from experiments.envs.cart_pole import CartPole
 from experiments.runner import write_json
 from jaxneat import NEAT, NEATConfig, ConfigError, episode_returns
 
-SOLVED_RETURN = 475.0  # CartPole-v1's reward threshold in Gym and gymnax
+SOLVED_RETURN = 475.0  # CartPole-v1's reward_threshold in Gymnasium's registry
 MAX_STEPS = 500  # CartPole-v1's episode length
 HIDDEN = 16  # the evosax MLP's hidden units
 LIBRARIES = ("jaxneat", "SNES", "OpenES")
