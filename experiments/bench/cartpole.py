@@ -255,8 +255,8 @@ def format_table(summaries: dict[str, dict]) -> str:
     ms = lambda s: f"{1e3 * s:.1f}" if np.isfinite(s) else "-"
     us = lambda s: f"{1e6 * s:.0f}" if np.isfinite(s) else "-"
     header = (f"{'library':<9}{'compiles':>10}{'wall 1st s':>12}{'x':>6}{'wall next s':>13}{'x':>6}"
-              f"{'median gen ms':>15}{'x':>6}{'eval us/step':>14}{'x':>6}{'solved':>8}{'gens to solve':>15}{'wall to solve s':>17}{'x':>6}"
-              f"{'best return':>13}")
+              f"{'median gen ms':>15}{'x':>6}{'eval us/step':>14}{'x':>6}{'solved':>8}{'gens to solve':>15}"
+              f"{'wall to solve s':>17}{'x':>6}{'best return':>13}")
     lines = [header, "-" * len(header)]
     ratio = lambda key, s: (f"{s[key] / base[key]:.2f}" if base and base is not s and np.isfinite(s[key])
                             and np.isfinite(base[key]) else "")
@@ -277,8 +277,8 @@ def format_table(summaries: dict[str, dict]) -> str:
     lines.append("compiles per seed; wall: a whole run, compiles included, of the first seed (a new process) and "
                  "the mean of the next seeds (compiled code reused); x: evosax / jaxneat; median gen: over every "
                  "seed's generations after the first; eval us/step: the evaluation's median time per step of the "
-                 "episode loop (it runs until the population's longest episode ends); gens and wall to solve: mean over the solved seeds; best "
-                 "return: mean over seeds of the run's best generation")
+                 "episode loop (it runs until the population's longest episode ends); gens and wall to solve: "
+                 "mean over the solved seeds; best return: mean over seeds of the run's best generation")
     return "\n".join(lines)
 
 
