@@ -27,7 +27,7 @@ EXPERIMENTS = {
 }
 
 
-def schema(kind: str):
+def schema_of(kind: str):
     """The schema (dataclass) of experiment `kind`."""
     if kind not in EXPERIMENTS:
         raise ConfigError(f"experiment: unknown kind {kind!r}; known: {', '.join(EXPERIMENTS)}"
@@ -35,9 +35,9 @@ def schema(kind: str):
     return EXPERIMENTS[kind][0]
 
 
-def runner(kind: str):
+def runner_of(kind: str):
     """The function that runs experiment `kind` on a prepared run folder."""
-    schema(kind)
+    schema_of(kind)
     return EXPERIMENTS[kind][1]
 
 
@@ -48,7 +48,7 @@ def parse(data: dict):
     kind = data.get("experiment", ExperimentConfig.experiment)
     if not isinstance(kind, str):
         raise ConfigError(f"experiment: expected a string, got {kind!r}")
-    return build(schema(kind), data)
+    return build(schema_of(kind), data)
 
 
 def parse_text(text: str, source: str = "config"):
@@ -74,4 +74,4 @@ def resolve(text: str, source: str = "config", seed: int | None = None, assignme
 
 def key_table(kind: str = "reach") -> str:
     """The Markdown table of every key of experiment `kind` with its default and doc (docs/configuration.md)."""
-    return schema_key_table(schema(kind))
+    return schema_key_table(schema_of(kind))

@@ -41,7 +41,7 @@ from experiments.features import AngleActivationFeatures, PositionAngleFeatures
 from jaxneat.network import forward
 from jaxneat.recurrent import RecurrentNetworks, recurrent_step_one
 
-DEFAULT_EPSILON_M = 0.002  # MSAP stop radius (the default): no rotation is commanded inside it
+DEFAULT_EPSILON_M = 0.002  # MSAP stop radius (docs/reach_design.md): no rotation is commanded inside it
 DEFAULT_STEPS = 60  # control steps of a reach (3 s at 50 ms)
 
 

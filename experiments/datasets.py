@@ -204,7 +204,8 @@ class PositionAngleSetConfig:
     n_targets: int = option(31, "targets spread over the reach space (the paper's 31)", low=1)
     steps: int = option(200, "samples along the track to each target (the paper's 200)", low=1)
     max_step_deg: float = option(5.0, "largest joint rotation per step, deg", low=0.0, low_open=True)
-    damping_m: float = option(reference.DLS_DAMPING_M, "damping lambda of the damped least-squares label, m", low=0.0, low_open=True)
+    damping_m: float = option(reference.DLS_DAMPING_M, "damping lambda of the damped least-squares label, m",
+                              low=0.0, low_open=True)
     noise_deg: float = option(1.0, "standard deviation of the noise added to each applied step, deg", low=0.0)
     range_fraction: float = option(0.7, "targets from the middle fraction of each joint's range", low=0.0,
                                    high=1.0, low_open=True)
@@ -284,7 +285,8 @@ class PositionActivationSetConfig:
 
 
 _PA_SET, _AA_WORKING_SET = PositionAngleSetConfig(), AngleActivationWorkingSetConfig()
-_AA_PAPER_SET, _REACH_SET, _PACT_SET = AngleActivationPaperSetConfig(), ClosedLoopReachSetConfig(), PositionActivationSetConfig()
+_AA_PAPER_SET, _REACH_SET = AngleActivationPaperSetConfig(), ClosedLoopReachSetConfig()
+_PACT_SET = PositionActivationSetConfig()
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -32,14 +32,13 @@ from experiments.datasets import (
     AngleActivationPaperSetConfig, AngleActivationWorkingSetConfig, ClosedLoopReachSetConfig, PositionAngleSetConfig,
 )
 from experiments.features import (
-    PA_TARGET_FRAMES, PAPER_AA_INPUTS, AngleActivationFeaturesConfig, PositionAngleFeaturesConfig, from_dict as features_from_dict,
-    to_dict as features_to_dict,
+    PA_TARGET_FRAMES, PAPER_AA_INPUTS, AngleActivationFeaturesConfig, PositionAngleFeaturesConfig,
 )
+from experiments.features import from_dict as features_from_dict
+from experiments.features import to_dict as features_to_dict
 from experiments.runfolder import RunError, RunFolder, read_config, read_json, write_json
 from experiments.schema import ConfigError, ExperimentConfig, build, join, neat_config, neat_table, option
-from experiments.training import (
-    arm_params, controller_files, controller_metrics, single_network, train,
-)
+from experiments.training import arm_params, controller_files, controller_metrics, single_network, train
 from jaxneat.genome_io import load_genome, save_npz
 
 
@@ -76,12 +75,13 @@ class StageConfig:
     near_target_boost: float = option(0.0, "regression of a Position-Angle net: samples whose target is within "
                                       "1 cm of the hand weigh 1 + this (the final approach decides the last "
                                       "millimetres)", low=0.0)
-    steps: int = option(30, "closed_loop: control steps per reach", low=1)
-    hold_steps: int = option(10, "closed_loop: the cost is the mean error over the last this many steps", low=1)
-    tolerance_m: float = option(0.01, "closed_loop: error unit of the cost (and the held criterion), m", low=0.0,
-                                low_open=True)
-    cap_m: float = option(0.1, "closed_loop: errors are capped at this in the cost, m", low=0.0, low_open=True)
-    epsilon_m: float = option(0.002, "closed_loop: MSAP stop radius, m", low=0.0)
+    steps: int = option(tasks.CLOSED_LOOP_STEPS, "closed_loop: control steps per reach", low=1)
+    hold_steps: int = option(reach_metrics.HOLD_STEPS, "closed_loop: the cost is the mean error over the last this "
+                             "many steps", low=1)
+    tolerance_m: float = option(reach_metrics.TOLERANCE_M, "closed_loop: error unit of the cost (and the held "
+                                "criterion), m", low=0.0, low_open=True)
+    cap_m: float = option(tasks.CAP_M, "closed_loop: errors are capped at this in the cost, m", low=0.0, low_open=True)
+    epsilon_m: float = option(control.DEFAULT_EPSILON_M, "closed_loop: MSAP stop radius, m", low=0.0)
     position_angle: str = option("neat", "closed_loop: the Position-Angle stage in the loop: the evolved "
                                  "network or the damped least-squares map", choices=("neat", "dls"))
 
@@ -163,10 +163,10 @@ class AngleActivationControllerConfig(_Controller):
 
 
 # The paper-faithful pair: the paper's inputs, the NEAT paper's settings, regression on the paper's sets.
-_PAPER_PA = PositionAngleControllerConfig(
+PAPER_PA = PositionAngleControllerConfig(
     enabled=False, features=PositionAngleFeaturesConfig(),
     neat={"preset": "paper", "output_activation": "tanh"}, stages=(StageConfig("regression", 150),))
-_PAPER_AA = AngleActivationControllerConfig(
+PAPER_AA = AngleActivationControllerConfig(
     enabled=False, features=AngleActivationFeaturesConfig(inputs=PAPER_AA_INPUTS, excitation_scale="calibrated"),
     neat={"preset": "paper"}, stages=(StageConfig("regression", 150),))
 
@@ -180,9 +180,9 @@ class ReachControllersConfig:
         AngleActivationControllerConfig(), "Angle-Activation network, working design: commanded fibre-length "
         "change and fibre velocities, evolved on closed-loop reaching")
     position_angle_paper: PositionAngleControllerConfig = option(
-        _PAPER_PA, "Position-Angle network, the paper's design: theta and the target relative to the hand")
+        PAPER_PA, "Position-Angle network, the paper's design: theta and the target relative to the hand")
     angle_activation_paper: AngleActivationControllerConfig = option(
-        _PAPER_AA, "Angle-Activation network, the paper's design: l_CE, v_CE, dtheta (21 inputs) on the grid set "
+        PAPER_AA, "Angle-Activation network, the paper's design: l_CE, v_CE, dtheta (21 inputs) on the grid set "
         "(Fig. 7)")
 
 
@@ -211,19 +211,19 @@ def combination_parts(name: str) -> tuple[str, str]:
 @dataclasses.dataclass(frozen=True)
 class EvaluationConfig:
     n_targets: int = option(30, "held-out targets (disjoint from every training target)", low=1)
-    seed: int = option(12345, "seed of the held-out targets", low=0)
-    min_distance_m: float = option(0.01, "least distance of a held-out target from every training target, m",
-                                   low=0.0)
+    seed: int = option(reach_metrics.HELD_OUT_SEED, "seed of the held-out targets", low=0)
+    min_distance_m: float = option(reach_metrics.MIN_DISTANCE_M, "least distance of a held-out target from every "
+                                   "training target, m", low=0.0)
     range_fraction: float = option(0.7, "held-out targets from the middle fraction of each joint's range",
                                    low=0.0, high=1.0, low_open=True)
     n_starts: int = option(1, "start postures, at rest: the reference posture (the run's initial posture) "
                            "first, then random ones", low=1)
-    starts_seed: int = option(777, "seed of the random start postures", low=0)
-    steps: int = option(60, "control steps (50 ms) per reach", low=1)
-    epsilon_m: float = option(0.002, "MSAP stop radius, m", low=0.0)
-    hold_steps: int = option(10, "success = held: error below tolerance_m after each of the last this many steps",
-                             low=1)
-    tolerance_m: float = option(0.01, "success tolerance, m", low=0.0, low_open=True)
+    starts_seed: int = option(reach_metrics.STARTS_SEED, "seed of the random start postures", low=0)
+    steps: int = option(control.DEFAULT_STEPS, "control steps (50 ms) per reach", low=1)
+    epsilon_m: float = option(control.DEFAULT_EPSILON_M, "MSAP stop radius, m", low=0.0)
+    hold_steps: int = option(reach_metrics.HOLD_STEPS, "success = held: error below tolerance_m after each of the "
+                             "last this many steps", low=1)
+    tolerance_m: float = option(reach_metrics.TOLERANCE_M, "success tolerance, m", low=0.0, low_open=True)
     combinations: tuple[str, ...] = option(
         ["reference", "neat_pa+classical", "neat_pa+neat_aa_working", "dls+neat_aa_working"],
         "controller combinations: reference (DLS + classical) or PA+AA, PA in {dls, neat_pa, neat_pa_paper}, AA "
@@ -532,7 +532,8 @@ def config_of(folder) -> ReachConfig:
     """The config a reach run folder was run with (a RunError for a folder that is not a reach run)."""
     data = read_config(folder)
     if data.get("experiment") != "reach":
-        raise RunError(f"{folder}: a run of kind {data.get('experiment')!r}; its controllers are a reach run's")
+        raise RunError(f"{folder}: a run of kind {data.get('experiment')!r}, not a reach run (the only kind with "
+                       "controllers to reach with)")
     return build(ReachConfig, data)
 
 

@@ -28,6 +28,9 @@ TOLERANCE_M = 0.01
 # A target is reachable if some posture inside the joint limits puts the hand this near: far below the reach
 # tolerance (1 cm), far above the error of jaxarm.distance_to_workspace (about 1e-5 m, its tests).
 REACHABLE_TOLERANCE_M = 0.001
+# The held-out target set and the start postures (seeds apart from every training set's), and the least
+# distance of a held-out target from every training target.
+HELD_OUT_SEED, STARTS_SEED, MIN_DISTANCE_M = 12345, 777, 0.01
 _sample_workspace = jax.jit(jaxarm.sample_workspace, static_argnums=(2, 3))
 _distance_to_workspace = jax.jit(jaxarm.distance_to_workspace)
 
@@ -141,7 +144,7 @@ def reach_diagnostics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TO
     }
 
 
-def held_out_targets(p, n, seed=12345, exclude=None, min_distance_m=0.01, range_fraction=0.7):
+def held_out_targets(p, n, seed=HELD_OUT_SEED, exclude=None, min_distance_m=MIN_DISTANCE_M, range_fraction=0.7):
     """(n, 2) reachable targets in m, disjoint from `exclude` (k, 2): the hands of random postures drawn
     uniformly from the middle `range_fraction` of each joint's range (`jaxarm.sample_workspace`, seeded by
     `seed`), skipping every candidate within `min_distance_m` of a point of `exclude` (e.g. the training
@@ -160,7 +163,7 @@ def held_out_targets(p, n, seed=12345, exclude=None, min_distance_m=0.01, range_
     return jnp.asarray(hands[:n], p.dtype)
 
 
-def start_postures(p, n, seed=777, range_fraction=0.7, include_reference=True):
+def start_postures(p, n, seed=STARTS_SEED, range_fraction=0.7, include_reference=True):
     """(n, 3) start postures in rad: the reference posture first (if include_reference), then random
     postures uniform in the middle `range_fraction` of each joint's range (the design study's 5 starts)."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:

@@ -28,7 +28,7 @@ def run(folder, *, echo: Callable[[str], None] = print, stop_after_generations: 
     budget = Budget(stop_after_generations)
     start = time.perf_counter()
     try:
-        experiment_config.runner(config.experiment)(rf, config, budget)
+        experiment_config.runner_of(config.experiment)(rf, config, budget)
     except (KeyboardInterrupt, Stopped) as stop:
         where = str(stop) if isinstance(stop, Stopped) else "between stages"
         rf.log(f"stopped by the user {where}")

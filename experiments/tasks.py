@@ -51,6 +51,7 @@ import jaxarm
 from experiments import features as _features
 from experiments.features import AA_INPUTS, PA_TARGET_FRAMES, dataset_blocks
 from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_population
+from experiments.reach_metrics import HOLD_STEPS, TOLERANCE_M
 from jaxneat.config import NEATConfig
 from jaxneat.network import population_loss
 
@@ -75,6 +76,9 @@ AA_NEAT_OVERRIDES = dict(
     node_add_prob=0.05, conn_add_prob=0.1, target_num_species=8,
     initial_node_capacity=64, initial_conn_capacity=512,
 )
+
+# The closed-loop fitness: control steps per reach, and the error cap of its cost (m).
+CLOSED_LOOP_STEPS, CAP_M = 30, 0.1
 
 
 def near_target_weights(dataset, radius_m=0.01, boost=4.0):
@@ -198,8 +202,8 @@ class ClosedLoopTask:
                                 jnp.zeros((dataset.size, 9), p.dtype))
         return cls(p, position_angle, features, start, dataset.targets, **kwargs)
 
-    def __init__(self, p, position_angle, features, start_state, targets, steps=30, epsilon_m=DEFAULT_EPSILON_M,
-                 hold_steps=10, tolerance_m=0.01, cap_m=0.1):
+    def __init__(self, p, position_angle, features, start_state, targets, steps=CLOSED_LOOP_STEPS,
+                 epsilon_m=DEFAULT_EPSILON_M, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M, cap_m=CAP_M):
         if not 1 <= hold_steps <= steps:
             raise ValueError(f"hold_steps must be in [1, steps={steps}], got {hold_steps}")
         self.p, self.position_angle, self.features = p, position_angle, features

@@ -128,11 +128,13 @@ def _history_row(entry: dict) -> dict:
 
 
 def arm_params(config):
+    """The arm of a config's `arm` table (`schema.ArmConfig`)."""
     return jaxarm.default_params(integrator=config.arm.integrator,
                                  reference_fiber_length=config.arm.reference_fiber_length)
 
 
 def controller_files(folder, name: str) -> tuple[pathlib.Path, pathlib.Path]:
+    """(genome, features) files of controller `name` in a run folder."""
     folder = pathlib.Path(folder)
     return folder / "controllers" / f"{name}.genome.json", folder / "controllers" / f"{name}.features.json"
 

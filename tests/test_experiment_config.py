@@ -161,7 +161,7 @@ def test_only_controllers_an_evaluated_combination_uses_are_trained():
 def test_a_partial_table_keeps_the_defaults_of_its_parent():
     config = parse("[controllers.angle_activation_paper]\nenabled = true\nneat = { pop_size = 30 }")
     paper = config.controllers.angle_activation_paper
-    assert paper.enabled and paper.features == reach_experiment._PAPER_AA.features and paper.stages == reach_experiment._PAPER_AA.stages
+    assert paper.enabled and paper.features == reach_experiment.PAPER_AA.features and paper.stages == reach_experiment.PAPER_AA.stages
     assert paper.neat == {"preset": "paper", "pop_size": 30}
     working = parse("[controllers.position_angle]\nneat = { pop_size = 30 }").controllers.position_angle
     assert working.neat == {**reach_experiment.PositionAngleControllerConfig().neat, "pop_size": 30}  # merged with defaults
