@@ -1,11 +1,11 @@
-"""experiments.claims: the "claims" config schema (errors with dotted paths), statistics, subsets, report."""
+"""experiments.claims: the "claims" config schema (errors with dotted paths), subsets, report."""
 
 import pathlib
 
 import numpy as np
 import pytest
 
-from experiments import claims, stats
+from experiments import claims
 from experiments.config import parse, parse_text
 from experiments.schema import ConfigError
 
@@ -44,16 +44,6 @@ def test_refinement_modes_become_neat_keys():
     config = claims.ClaimsNEATConfig().config("position_angle", 9, 3, "neat", **keys)
     assert config.refine_mode == "baldwinian" and config.refine_every == r.refine_every
     assert config.pop_size == claims.ClaimsNEATConfig().pop_size
-
-
-def test_mean_ci_is_the_student_t_interval():
-    values = [0.5, 0.7, 0.6, 0.9, np.nan]
-    out = stats.finite_mean_ci(values)
-    finite = np.array(values[:4])
-    half = 3.182446305284263 * finite.std(ddof=1) / 2.0  # t_{0.975, 3}
-    assert out["n"] == 4 and out["nonfinite"] == 1
-    assert out["mean"] == pytest.approx(finite.mean()) and out["ci95"] == pytest.approx(half)
-    assert stats.finite_mean_ci([np.nan])["mean"] is None
 
 
 def test_subsets_are_distinct_rows_and_differ_between_seeds():

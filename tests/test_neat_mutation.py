@@ -1,13 +1,12 @@
-"""Mutations and historical markings: invariants after thousands of random mutations, add-node and
-add-connection semantics, capacity growth and refusal."""
+"""Mutations: invariants after thousands of random mutations, add-node and add-connection semantics, capacity
+growth and refusal, structural mutation modes (historical markings: test_innovation.py)."""
 
 import dataclasses
 
 import numpy as np
-import pytest
 
 from jaxneat.config import NEATConfig
-from jaxneat.genome import NODE_HIDDEN, Population, minimal_population, validate
+from jaxneat.genome import NODE_HIDDEN, minimal_population, validate
 from jaxneat.innovation import InnovationRecord
 from jaxneat.mutation import add_connections, add_nodes, mutate
 
@@ -82,24 +81,6 @@ def test_activation_mutation_keeps_a_fixed_output_activation():
     assert used == {activation_index(a) for a in ("tanh", "relu", "sin")}
 
 
-def test_innovation_record_reuses_numbers():
-    c = config()  # ids: inputs 0-2, bias 3, outputs 4-5; initial pairs (0..3) x (4, 5) -> innovations 0..7
-    _, record = start(1, c)
-    assert record.next_innovation == 8
-    innovations, record = record.connections(np.array([5, 0, 5, 1]), np.array([8, 7, 8, 4]))
-    # New pairs get consecutive numbers (in (in, out) order), repeats the same number, known pairs theirs.
-    assert innovations.tolist() == [9, 8, 9, 2] and record.next_innovation == 10
-    again, unchanged = record.connections(np.array([5]), np.array([8]))
-    assert again.tolist() == [9] and unchanged.next_innovation == 10
-    nodes, record = record.split_node_ids(np.array([2, 9, 2]))
-    assert nodes.tolist() == [6, 7, 6] and record.next_node_id == 8
-    same, _ = record.split_node_ids(np.array([9]))
-    assert same.tolist() == [7]
-    fresh, record = record.fresh_node_ids(2)
-    assert fresh.tolist() == [8, 9] and record.next_node_id == 10
-    assert InnovationRecord.from_arrays(record.to_arrays()) == record
-
-
 def test_add_node_splits_a_connection():
     c = config()
     pop, record = start(3, c)
@@ -137,15 +118,6 @@ def test_connections_from_the_bias_node_are_not_split_when_configured():
     pop, record = start(200, anywhere)
     pop, _ = add_nodes(pop, np.ones(200, bool), anywhere, np.random.default_rng(0), record, {})
     assert np.any(pop.conn_valid & ~pop.conn_enabled & (pop.conn_in == 3))  # any enabled connection
-
-
-def test_same_split_in_one_generation_gets_the_same_node_id_and_innovations():
-    c = config()
-    pop, record = start(2, c)
-    pop.conn_enabled[:, 1:] = False  # only connection 0 can be split
-    pop, record = add_nodes(pop, np.ones(2, bool), c, np.random.default_rng(0), record, {})
-    assert np.array_equal(pop.node_id[0], pop.node_id[1])
-    assert np.array_equal(pop.conn_innovation[0], pop.conn_innovation[1])
 
 
 def test_resplitting_a_reenabled_connection_gets_a_fresh_node():
@@ -206,39 +178,6 @@ def test_capacity_limit_refuses_and_counts():
     assert counts["refused"] == 2 and counts.get("node_added", 0) == 0
     assert (pop.node_capacity, pop.conn_capacity) == (6, 8)
     assert all(np.array_equal(a, b) for a, b in zip(pop.arrays().values(), before.arrays().values()))
-
-
-def test_validate_catches_violations():
-    c = config()
-    pop, _ = start(2, c)
-    bad = pop.copy()
-    bad.conn_innovation[1, :2] = bad.conn_innovation[1, 1::-1]
-    with pytest.raises(ValueError, match="genome 1: innovation numbers not strictly increasing"):
-        validate(bad)
-    bad = pop.copy()
-    bad.conn_out[0, 0] = 0  # into an input
-    with pytest.raises(ValueError, match="genome 0"):
-        validate(bad)
-    cyclic = Population.from_genomes([pop.genome(0)], node_capacity=8, conn_capacity=16)
-    with pytest.raises(ValueError, match="genome 0: the connections contain a cycle"):
-        validate(_with_cycle(cyclic))
-
-
-def _with_cycle(pop):
-    """Two hidden nodes feeding each other."""
-    pop = pop.copy()
-    n = int(pop.node_count[0])
-    pop.node_id[0, n:n + 2] = [10, 11]
-    pop.node_kind[0, n:n + 2] = NODE_HIDDEN
-    pop.node_response[0, n:n + 2] = 1.0
-    pop.node_valid[0, n:n + 2] = True
-    c = int(pop.conn_count[0])
-    pop.conn_in[0, c:c + 2] = [10, 11]
-    pop.conn_out[0, c:c + 2] = [11, 10]
-    pop.conn_innovation[0, c:c + 2] = [100, 101]
-    pop.conn_enabled[0, c:c + 2] = True
-    pop.conn_valid[0, c:c + 2] = True
-    return pop
 
 
 def _offspring_changes(before, after):

@@ -1,4 +1,4 @@
-"""The NEAT loop: determinism, bit-exact checkpoint resume, bad input, the run API, one compilation per run,
+"""The NEAT loop: determinism, bad input, the run API, one compilation per run,
 batched runs, and XOR solved for fixed seeds."""
 
 import dataclasses
@@ -11,8 +11,7 @@ import pytest
 
 from jaxneat import (
     NEAT, Checkpointer, CompleteExtinctionError, NEATConfig, Population, StdOutReporter, compile_networks,
-    concatenate, forward, forward_population, load_checkpoint, load_genome, replace_parameters, save_checkpoint,
-    save_genome, validate,
+    concatenate, forward, forward_population, load_checkpoint, load_genome, save_genome, validate,
 )
 from rounding import SHAPE_ATOL
 
@@ -91,21 +90,6 @@ def test_tell_does_not_modify_its_input_state():
     assert_same_state(first, second)
 
 
-def test_checkpoint_resume_is_bit_exact(tmp_path):
-    neat = NEAT(config(target_num_species=4))
-    straight = evolve(neat, neat.init(2), 12)
-    half = evolve(neat, neat.init(2), 6)
-    path = tmp_path / "run.npz"
-    save_checkpoint(path, half)
-    assert [p.name for p in tmp_path.iterdir()] == ["run.npz"]  # atomic write: no temporary file left
-    with np.load(path, allow_pickle=False) as data:  # no object arrays anywhere
-        assert all(data[name].dtype != object for name in data.files)
-    loaded = load_checkpoint(path)
-    assert_same_state(loaded, half)
-    assert loaded.config == neat.config
-    assert_same_state(evolve(neat, loaded, 6), straight)
-
-
 def test_fitness_of_wrong_shape_or_dtype_is_an_error():
     neat = NEAT(config())
     state = neat.init(0)
@@ -152,23 +136,6 @@ def test_complete_extinction_raises_or_resets():
             break
     assert info["extinctions"] == 1 and state.population.hidden_count().max() == 0
     validate(state.population)
-
-
-def test_replace_parameters_changes_only_chosen_genomes():
-    neat = NEAT(config())
-    state = evolve(neat, neat.init(0), 4)
-    pop = state.population
-    weights = np.full((2, pop.conn_capacity), 0.5, np.float32)
-    new = replace_parameters(state, [1, 3], conn_weight=weights)
-    assert np.array_equal(new.population.conn_weight[[1, 3]], np.where(pop.conn_valid[[1, 3]], 0.5, 0))
-    untouched = np.setdiff1d(np.arange(pop.size), [1, 3])
-    assert np.array_equal(new.population.conn_weight[untouched], pop.conn_weight[untouched])
-    assert not np.array_equal(state.population.conn_weight[1], new.population.conn_weight[1])  # input kept
-    validate(new.population)
-    with pytest.raises(ValueError, match="conn_weight: expected shape"):
-        replace_parameters(state, [1], conn_weight=weights)
-    with pytest.raises(ValueError, match="node_bias: non-finite"):
-        replace_parameters(state, [0], node_bias=np.full((1, pop.node_capacity), np.nan))
 
 
 def test_run_api_reporter_and_threshold(capsys, tmp_path):

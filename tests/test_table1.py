@@ -1,8 +1,8 @@
-"""Table I (experiments.table1): the statistics against t-table values, the table writer on a synthetic result,
-a small batched sweep equal to its runs alone (host side exactly, outputs within float32 rounding), the config schema, and a tiny run resumed bit for bit."""
+"""Table I (experiments.table1): the table writer on a synthetic result, a small batched sweep equal to its
+runs alone (host side exactly, outputs within float32 rounding), the config schema, and a tiny run resumed
+bit for bit (the statistics: test_stats.py)."""
 
 import json
-import math
 import pathlib
 
 import jax
@@ -11,27 +11,13 @@ import pytest
 
 from experiments import config as experiment_config
 from experiments import runfolder, schema
-from experiments import runner, stats, table1
+from experiments import runner, table1
 from experiments.datasets import Dataset
 from jaxneat import NEAT
 from jaxneat.batch import NEATBatch
 from rounding import SHAPE_ATOL
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs"
-
-
-@pytest.mark.parametrize("probability, df, expected", [
-    (0.975, 1, 12.7062), (0.975, 4, 2.7764), (0.975, 9, 2.2622), (0.975, 29, 2.0452), (0.95, 4, 2.1318),
-])
-def test_t_quantile_matches_the_t_table(probability, df, expected):
-    assert stats.t_quantile(probability, df) == pytest.approx(expected, abs=1e-4)
-
-
-def test_mean_ci_is_the_t_interval():
-    summary = stats.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
-    assert summary["mean"] == 3.0 and summary["n"] == 5
-    assert summary["ci"] == pytest.approx(2.7764 * math.sqrt(2.5) / math.sqrt(5), abs=1e-4)
-    assert math.isnan(stats.mean_ci([4.0])["ci"])
 
 
 def synthetic_history(peak_generation, peak, hidden, generations=10):
