@@ -6,7 +6,7 @@ Tasks (the same fitness and population for both libraries):
   set; synthetic data with a fixed seed: targets logistic(x @ A) for a fixed random A), fitness 1 / (1 + MSE),
   population 1,000.
 
-jaxneat: ``paper`` preset; evaluation = host compile of the population + the jitted device evaluation (until
+jaxneat: ``paper`` preset (``--preset neat-python``: the settings of neat-python's config); evaluation = host compile of the population + the jitted device evaluation (until
 the fitness is on the host), reproduction = ``tell``. neat-python: its stock XOR example config (adapted to the
 task's inputs and outputs); evaluation = building its networks and activating them, reproduction = the rest of
 ``Population.run`` for one generation. Medians over the measured generations, after warm-up generations (which
@@ -29,6 +29,7 @@ import numpy as np
 
 from experiments.bench.xor import XOR_X, XOR_Y, neat_python_config
 from jaxneat import NEAT, NEATConfig, forward_population, population_loss
+from jaxneat.config import PRESETS
 
 REGRESSION_SAMPLES, REGRESSION_INPUTS, REGRESSION_OUTPUTS = 19_683, 21, 9
 
@@ -50,13 +51,13 @@ def xor_fitness(nets):
     return 4.0 - jnp.sum(jnp.square(out - jnp.asarray(XOR_Y, jnp.float32)), axis=1)
 
 
-def jaxneat_generations(task, pop_size, warmup, generations, seed=0):
+def jaxneat_generations(task, pop_size, warmup, generations, seed=0, preset="paper"):
     """(eval seconds, reproduction seconds) of the measured generations, and the final state."""
     if task == "xor":
-        config = NEATConfig.preset("paper", num_inputs=2, num_outputs=1, pop_size=pop_size)
+        config = NEATConfig.preset(preset, num_inputs=2, num_outputs=1, pop_size=pop_size)
         evaluate = xor_fitness
     else:
-        config = NEATConfig.preset("paper", num_inputs=REGRESSION_INPUTS, num_outputs=REGRESSION_OUTPUTS,
+        config = NEATConfig.preset(preset, num_inputs=REGRESSION_INPUTS, num_outputs=REGRESSION_OUTPUTS,
                                    pop_size=pop_size)
         x, y = (jnp.asarray(v, jnp.float32) for v in regression_data())
         scale = 1.0 / (REGRESSION_SAMPLES * REGRESSION_OUTPUTS)
@@ -127,6 +128,10 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=["xor:150", "xor:1000", "xor:10000", "regression:1000"],
                         help="task:population")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                        help="jaxneat's preset; 'neat-python' has the settings of neat-python's config (the same "
+                             "algorithm on both sides), 'paper' the NEAT paper's (at pop 1,000 its threshold of 1.5 "
+                             "gives hundreds of species, and speciation costs P x species distances)")
     parser.add_argument("--warmup", type=int, default=8, help="jaxneat warm-up generations")
     parser.add_argument("--generations", type=int, default=10, help="jaxneat measured generations")
     parser.add_argument("--neat-python-generations", type=int, default=5)
@@ -139,14 +144,14 @@ def main(argv=None) -> None:
         task, pop = item.split(":")
         pop = int(pop)
         big = pop >= 10_000 or task == "regression"
-        j_eval, j_repro, state = jaxneat_generations(task, pop, args.warmup, args.generations)
+        j_eval, j_repro, state = jaxneat_generations(task, pop, args.warmup, args.generations, preset=args.preset)
         sample = args.neat_python_eval_sample if task == "regression" else None
         n_gens = max(2, args.neat_python_generations // (2 if big else 1))
         n_eval, n_repro = neat_python_generations(task, pop, 1, n_gens, eval_sample=sample)
         rows.append((task, pop, np.median(j_eval), np.median(j_repro), np.median(n_eval), np.median(n_repro),
                      sample, state))
         print(f"  measured {task} pop {pop}: jaxneat {len(j_eval)} generations (hidden "
-              f"{state.population.hidden_count().mean():.2f}, capacities {state.population.node_capacity}/"
+              f"{state.population.hidden_count().mean():.2f}, {len(state.species.ids)} species, capacities {state.population.node_capacity}/"
               f"{state.population.conn_capacity}), neat-python {len(n_eval)} generations", flush=True)
 
     header = (f"{'task':<11}{'pop':>7} | {'jaxneat eval':>12}{'repro':>9}{'total':>9} | {'neat-py eval':>12}"
