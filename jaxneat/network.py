@@ -236,14 +236,57 @@ def forward_population(nets: Networks, x, chunk_size: int | None = None) -> jax.
     return out[:, 0] if single else out[:, :x.shape[-2]]
 
 
+def _sweep(net: Networks, z, w, values):
+    """One Jacobi sweep over a genome's connections from non-input nodes: (K, S) values -> (K, S)."""
+    total = jax.ops.segment_sum(w[:, None] * values[net.conn_src], net.conn_col, num_segments=z.shape[0])
+    return _activate(z + total, net.node_act, net.activations)
+
+
+def _relax_scan(net: Networks, z, w):
+    """The sweeps a genome's depth needs, as a scan over the depth capacity skipping the unused ones:
+    differentiable, but under ``jax.vmap`` the skip becomes a select and every sweep is computed."""
+    def step(values, index):  # the depth-1 values are exact before the first sweep
+        return jax.lax.cond(index + 1 < net.depth, lambda v: _sweep(net, z, w, v), lambda v: v, values), None
+
+    return jax.lax.scan(step, _activate(z, net.node_act, net.activations),
+                        jnp.arange(net.sizes.depth_capacity - 1))[0]
+
+
+@jax.custom_vjp
+def _relax(net: Networks, z, w):
+    """The same values as ``_relax_scan`` from a while loop over the sweeps the depth needs: under
+    ``jax.vmap`` it runs as many sweeps as the deepest genome of the batch, not the depth capacity. Reverse
+    mode (not defined for while loops) differentiates ``_relax_scan`` instead."""
+    def sweep(carry):
+        index, values = carry
+        return index + 1, _sweep(net, z, w, values)
+
+    start = (jnp.zeros((), jnp.int32), _activate(z, net.node_act, net.activations))
+    return jax.lax.while_loop(lambda carry: carry[0] + 1 < net.depth, sweep, start)[1]
+
+
+def _relax_forward(net, z, w):
+    return _relax(net, z, w), (net, z, w)
+
+
+def _relax_backward(residuals, cotangent):
+    net, z, w = residuals
+    _, pullback = jax.vjp(lambda z, w: _relax_scan(net, z, w), z, w)
+    return (None, *pullback(cotangent))  # the network's structure (and its parameters here) get no cotangent
+
+
+_relax.defvjp(_relax_forward, _relax_backward)
+
+
 @jax.jit
 def forward(net: Networks, x) -> jax.Array:
     """One genome (``Networks`` without the leading axis): x (I,) -> (O,), x (batch, I) -> (batch, O).
 
     Evaluates every connection from a non-input node once per depth step (Jacobi sweeps over the genome's own
-    slots: exact for a DAG of that depth; as many as the depth capacity needs, the genome's own depth without
-    ``jax.vmap``); meant for use under ``jax.vmap`` inside user code. For many genomes on many samples
-    ``forward_population`` is faster.
+    slots: exact for a DAG of that depth; under ``jax.vmap`` as many sweeps as the deepest genome needs);
+    meant for use under ``jax.vmap`` inside user code, and differentiable (reverse mode) with respect to
+    the network's parameters and the inputs. For many genomes on many samples ``forward_population`` is
+    faster.
     """
     nets = jax.tree.map(lambda a: a[None], net)
     x = jnp.asarray(x, jnp.float32)
@@ -252,17 +295,7 @@ def forward(net: Networks, x) -> jax.Array:
     response, bias = _node_terms(nets)
     z = _input_weights(nets, response, bias)[0] @ x_t[0]  # (K, S)
     w = jnp.where(net.conn_inner, net.conn_weight * response[0, net.conn_col], 0.0)
-
-    def sweep(values):
-        total = jax.ops.segment_sum(w[:, None] * values[net.conn_src], net.conn_col, num_segments=z.shape[0])
-        return _activate(z + total, net.node_act, net.activations)
-
-    def step(values, index):  # the depth-1 values are exact before the first sweep
-        return jax.lax.cond(index + 1 < net.depth, sweep, lambda v: v, values), None
-
-    values, _ = jax.lax.scan(step, _activate(z, net.node_act, net.activations),
-                             jnp.arange(net.sizes.depth_capacity - 1))
-    out = values[:net.num_outputs].T
+    out = _relax(net, z, w)[:net.num_outputs].T
     return out[0] if single else out
 
 
