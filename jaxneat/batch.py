@@ -15,6 +15,11 @@ unchanged), while the genomes of all runs are evaluated in ONE jitted call per g
 3. host: the outputs (D * shard, ...) are cut back into the runs' slices, scored (``score_fn``, NumPy) and
    given to each run's ``tell``.
 
+The devices may be several processes' (``jax.devices()`` after ``jaxneat.distributed.initialize``): then
+each process compiles and evaluates only its own devices' shards, the outputs are all-gathered to every
+process, every process runs every run's ``tell`` (the host side replicated, deterministically), and ``step``
+checks after each generation that all processes hold the same states (``jaxneat.distributed``).
+
 A genome's network outputs do not depend on which genomes it is compiled with, so with the fitness finished
 on the host a batched run gives exactly the same states as the same run alone with the same seed, and the
 sharded call the same outputs as one device. The evaluator is jitted once per array shape (per function):
@@ -29,7 +34,6 @@ compiles once, plus once per capacity growth, not per run, seed or generation.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
@@ -37,8 +41,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxneat.distributed import check_agreement, host_digest, spans_processes
 from jaxneat.genome import concatenate
 from jaxneat.neat import NEAT
 from jaxneat.state import NEATState
@@ -73,6 +79,9 @@ class NEATBatch:
         self.devices = tuple(jax.devices() if devices is None else devices)
         self.mesh = Mesh(np.array(self.devices), (AXIS,))
         self.sharding = NamedSharding(self.mesh, PartitionSpec(AXIS))
+        self.multiprocess = spans_processes(self.devices)
+        self._local_shards = [d for d, device in enumerate(self.devices)
+                              if device.process_index == jax.process_index()]
         self._evaluators: dict[Callable, Callable] = {}
 
     @property
@@ -88,7 +97,9 @@ class NEATBatch:
         return tuple(neat.init(int(seed)) for neat, seed in zip(self.neats, seeds))
 
     def networks(self, states: Sequence[NEATState]) -> BatchNetworks:
-        """Compile every run's population into one sharded ``Networks`` (module docstring, step 1)."""
+        """Compile every run's population into one sharded ``Networks`` (module docstring, step 1). Across
+        processes each compiles only the shards of its own devices, and the list sizes are agreed on by a
+        gather of every shard's (tiny)."""
         states = self._check_states(states)
         sizes = np.array([s.population.size for s in states])
         offsets = np.concatenate([[0], np.cumsum(sizes)])
@@ -96,11 +107,14 @@ class NEATBatch:
         D = len(self.devices)
         shard = -(-int(offsets[-1]) // D)
         rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
-        parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in range(D)]
+        parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in self._local_shards]
         compile_part = lambda part, sizes=None: compile_networks(
             part, activations=self.activations, depth_capacity=self.depth_capacity, min_sizes=sizes)
         compiled = [compile_part(part) for part in parts]
-        largest = ListSizes(*(max(sizes) for sizes in zip(*(dataclasses.astuple(n.sizes) for n in compiled))))
+        local = np.array([n.sizes.values() for n in compiled], np.int32).max(axis=0)
+        if self.multiprocess:
+            local = np.asarray(multihost_utils.process_allgather(local)).max(axis=0)
+        largest = ListSizes(*(int(size) for size in local))
         compiled = [nets if nets.sizes == largest else compile_part(part, largest)
                     for part, nets in zip(parts, compiled)]
         return BatchNetworks(self._assemble(compiled), offsets)
@@ -114,11 +128,12 @@ class NEATBatch:
         return nets.nets.sizes != list_capacities(shard, N, C, n_fixed, nets.nets.num_outputs, depth)
 
     def _assemble(self, shards: list[Networks]) -> Networks:
-        """One ``Networks`` of D shards, shard d on device d (the genome axis sharded over the mesh)."""
-        devices = list(self.mesh.devices.flat)
+        """One ``Networks`` of D shards, shard d on device d (the genome axis sharded over the mesh), from
+        the shards of this process's devices."""
+        devices = [self.devices[d] for d in self._local_shards]
 
         def leaf(*arrays):
-            shape = (len(arrays) * arrays[0].shape[0],) + arrays[0].shape[1:]
+            shape = (len(self.devices) * arrays[0].shape[0],) + arrays[0].shape[1:]
             local = [jax.device_put(a, device) for a, device in zip(arrays, devices)]
             return jax.make_array_from_single_device_arrays(shape, self.sharding, local)
 
@@ -150,7 +165,19 @@ class NEATBatch:
         the leading genome axis P, e.g. ``forward_population(nets, x)`` or a fitness (P,); it must be
         traceable (JAX operations only): it runs inside ``jax.shard_map``, once per device.
         """
-        out = jax.device_get(self.evaluator(device_fn)(nets.nets))
+        out = self.gather(self.evaluator(device_fn)(nets.nets))
+        return self.slices(out, nets)
+
+    def gather(self, out):
+        """The device outputs as host NumPy arrays of every genome, on every process (across processes an
+        all-gather: each process evaluated only its own shards)."""
+        if self.multiprocess:
+            return multihost_utils.process_allgather(out, tiled=True)
+        return jax.device_get(out)
+
+    @staticmethod
+    def slices(out, nets: BatchNetworks) -> list:
+        """Every run's slice of gathered outputs (leading axis P_r)."""
         return [jax.tree.map(lambda leaf: leaf[a:b], out) for a, b in zip(nets.offsets[:-1], nets.offsets[1:])]
 
     def tell(self, states: Sequence[NEATState], fitness: Sequence, eval_seconds: float | None = None,
@@ -173,19 +200,30 @@ class NEATBatch:
         The fitness of run r is ``score_fn(outputs_r)`` (host, NumPy) of its slice of ``device_fn``'s
         outputs, or that slice itself without ``score_fn``. Finishing the fitness on the host keeps it exact
         whatever genomes a run is batched with: XLA may reduce a fused loss in a different order for another
-        population size, while every genome's network outputs are the same. Returns (states, infos, nets,
-        timing), timing = {"compile_s", "eval_s", "reproduction_s"}: host compile, device evaluation with
-        the scoring, and all runs' ``tell``."""
+        population size, while every genome's network outputs are the same. Across processes the next
+        states are checked to be the same on every process (``jaxneat.distributed.check_agreement``; a
+        ``DivergenceError`` otherwise). Returns (states, infos, nets, timing), timing = {"compile_s",
+        "eval_s", "gather_s", "reproduction_s", "agree_s"}: host compile, device evaluation with the
+        scoring, the outputs' transfer to the host (an all-gather across processes), all runs' ``tell``, and
+        the agreement check (0 in one process)."""
         start = time.perf_counter()
         nets = self.networks(states)
         compiled = time.perf_counter()
-        outputs = self.evaluate(device_fn, nets)
+        out = jax.block_until_ready(self.evaluator(device_fn)(nets.nets))
+        device_done = time.perf_counter()
+        outputs = self.slices(self.gather(out), nets)
+        gathered = time.perf_counter()
         fitness = outputs if score_fn is None else [score_fn(o) for o in outputs]
         evaluated = time.perf_counter()
+        generation = states[0].generation
         states, infos = self.tell(states, fitness, eval_seconds=evaluated - start,
                                   networks_grown=self.networks_grown(nets))
-        timing = {"compile_s": compiled - start, "eval_s": evaluated - compiled,
-                  "reproduction_s": time.perf_counter() - evaluated}
+        told = time.perf_counter()
+        if self.multiprocess:
+            check_agreement(generation, host_digest(states, fitness))
+        timing = {"compile_s": compiled - start, "eval_s": (device_done - compiled) + (evaluated - gathered),
+                  "gather_s": gathered - device_done, "reproduction_s": told - evaluated,
+                  "agree_s": time.perf_counter() - told}
         return states, infos, nets, timing
 
     def run(self, device_fn: Callable, generations: int, seeds: Sequence[int] | None = None,
