@@ -28,6 +28,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 import jax
@@ -108,16 +109,17 @@ def launch(args, num_processes: int, result: str) -> None:
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
     common = ["--pop", str(args.pop), "--reaches", str(args.reaches), "--steps", str(args.steps),
               "--warmup", str(args.warmup), "--generations", str(args.generations), "--result", result]
-    processes = []
+    processes, logs = [], []
     for i in range(num_processes):
         argv = [sys.executable, "-m", "experiments.bench.distributed", "--worker", coordinator,
                 str(num_processes), str(i), *common]
-        processes.append(subprocess.Popen(argv, env=env, stderr=subprocess.PIPE, text=True,
+        logs.append(tempfile.TemporaryFile("w+"))  # gloo's connection lines; a failure's traceback
+        processes.append(subprocess.Popen(argv, env=env, stdout=logs[-1], stderr=subprocess.STDOUT,
                                           preexec_fn=lambda i=i: os.sched_setaffinity(0, {i})))
-    errors = [process.communicate()[1] for process in processes]  # gloo's connection lines; a failure's trace
-    for process, error in zip(processes, errors):
-        if process.returncode:
-            raise SystemExit(f"distributed bench: a worker failed (exit code {process.returncode}):\n{error}")
+    for process, log in zip(processes, logs):
+        if process.wait():
+            log.seek(0)
+            raise SystemExit(f"distributed bench: a worker failed (exit code {process.returncode}):\n{log.read()}")
 
 
 def main(argv=None) -> None:
