@@ -6,6 +6,7 @@ with exit status 2. Subcommands: run, list, reach, show, config-doc, arm-demo.
 """
 
 import argparse
+import dataclasses
 import math
 import pathlib
 import shlex
@@ -16,10 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
-from experiments import compile_cache, runfolder, runner, seeds
+from experiments import compile_cache, runfolder, runner, seeds, table1
 from experiments import config as experiment_config
 from experiments.runfolder import RunError
 from experiments.schema import ConfigError
+from experiments.shares import Share, SharesIncomplete, check_coordinator, detected_share
 from jaxarm import plot
 
 CONFIGS = pathlib.Path(__file__).resolve().parent / "configs"
@@ -64,8 +66,34 @@ def default_folder(name: str, seed: int, resume: bool) -> pathlib.Path:
     return last
 
 
+def process_share(args) -> Share:
+    """This process's place among the processes a run is divided among (one process without the flags)."""
+    explicit = (args.num_processes, args.process_id)
+    if args.distributed and (args.coordinator or any(v is not None for v in explicit)):
+        raise UsageError("--distributed: detects the cluster itself; give it without --coordinator, "
+                         "--num-processes and --process-id")
+    if args.wait is not None and not args.wait > 0:
+        raise UsageError(f"--wait: expected a positive number of seconds, got {args.wait:g}")
+    wait = {} if args.wait is None else {"wait_s": args.wait}
+    try:
+        if args.coordinator:
+            check_coordinator(args.coordinator)
+        if args.distributed:
+            return dataclasses.replace(detected_share(), **wait)
+        if (explicit[0] is None) != (explicit[1] is None):
+            raise UsageError("--num-processes and --process-id: give both (or neither)")
+        if args.coordinator and explicit[0] is None:
+            raise UsageError("--coordinator: give --num-processes and --process-id with it")
+        return Share(args.process_id, args.num_processes, **wait) if explicit[0] is not None else Share(**wait)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
 def run(args):
     """Run an experiment (datasets, NEAT training, evaluation, figures) into one folder."""
+    share = process_share(args)
+    if share.count > 1 and not args.out:
+        raise UsageError("--out: a run divided among processes needs the same --out DIR in every process")
     path, name = find_config(args.config)
     text = path.read_text()
     assignments = ([f"seed={args.seed}"] if args.seed is not None else []) + list(args.set)
@@ -78,12 +106,20 @@ def run(args):
         except ConfigError as error:
             raise UsageError(f"--resume: the overrides {folder} was run with ({' '.join(recorded)}) do not apply "
                              f"to {path}: {error}") from None
-    runfolder.prepare(folder, config, config_name=name, source=str(path), source_text=text, assignments=assignments,
-                      resume=args.resume)
+    if share.count > 1 and config.experiment != "table1":
+        raise UsageError(f"--num-processes: only the table1 kind divides its runs among processes, not "
+                         f"{config.experiment!r}")
+    processes = [] if share.count == 1 else ["--num-processes", str(share.count), "--process-id", str(share.index)]
     try:
-        runner.run(folder)
+        if share.index > 0:  # process 0 owns the run folder; the others add their shares to it
+            table1.run_share(folder, config, share, args.resume)
+        else:
+            runfolder.prepare(folder, config, config_name=name, source=str(path), source_text=text,
+                              assignments=assignments, resume=args.resume)
+            runner.run(folder, share=share)
     except runfolder.Stopped as stop:
-        command = shlex.join(["python", "-m", "experiments", "run", args.config, "--out", str(folder), "--resume"])
+        command = shlex.join(["python", "-m", "experiments", "run", args.config, "--out", str(folder), *processes,
+                              "--resume"])
         print(f"python -m experiments run: stopped {stop}; to continue: {command}", file=sys.stderr)
         return INTERRUPTED
     return 0
@@ -100,6 +136,16 @@ def add_run(subparsers):
                              "(value: a TOML literal); repeatable")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out (default: the last "
                         "runs/CONFIG-seedN) where it stopped, with the --seed / --set it was started with")
+    group = parser.add_argument_group("a run divided among processes (table1; docs/distributed.md)")
+    group.add_argument("--num-processes", type=int, metavar="N", help="processes the runs are divided among")
+    group.add_argument("--process-id", type=int, metavar="I", help="this process (0 .. N-1): runs I, I+N, ...; "
+                       "process 0 merges the shares")
+    group.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address as jax.distributed "
+                       "takes it (optional: a divided sweep shares only the run folder)")
+    group.add_argument("--distributed", action="store_true", help="N and I from the cluster JAX detects "
+                       "(SLURM, Open MPI, ...)")
+    group.add_argument("--wait", type=float, metavar="SECONDS", help="how long a process waits for the others' "
+                       "files (default 3600)")
     parser.set_defaults(run=run)
 
 
@@ -268,7 +314,7 @@ def main(argv=None):
     compile_cache.configure(args)
     try:
         return args.run(args)
-    except (ConfigError, UsageError, RunError) as error:
+    except (ConfigError, UsageError, RunError, SharesIncomplete) as error:
         print(f"python -m experiments {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # (a run says where it stopped and how to continue; see `run`)

@@ -26,6 +26,7 @@ import numpy as np
 
 from experiments.reach_metrics import reach_table
 from experiments.schema import differences, to_dict
+from experiments.shares import Share
 from jaxneat.genome_io import write_atomically
 from jaxneat.report import counted
 
@@ -115,11 +116,14 @@ def check_writable(path, what: str) -> None:
 
 
 class RunFolder:
-    """The files of one run: paths, metrics.json (progress and results) and the progress log."""
+    """The files of one run: paths, metrics.json (progress and results) and the progress log; `share`: this
+    process's place among the processes the run is divided among (`experiments.shares`; one process by
+    default)."""
 
-    def __init__(self, path, echo: Callable[[str], None] = print):
+    def __init__(self, path, echo: Callable[[str], None] = print, share: Share = Share()):
         self.path = pathlib.Path(path)
         self.echo = echo
+        self.share = share
         self.metrics = load_metrics(self.path) if (self.path / METRICS).exists() else None
 
     def file(self, *parts) -> pathlib.Path:

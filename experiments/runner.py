@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 from experiments import config as experiment_config
 from experiments.runfolder import LOG, METRICS, Budget, RunFolder, Stopped, read_config
+from experiments.shares import Share
 
 
 def config_as_run(folder) -> object:
@@ -16,13 +17,15 @@ def config_as_run(folder) -> object:
     return experiment_config.parse(read_config(folder))
 
 
-def run(folder, *, echo: Callable[[str], None] = print, stop_after_generations: int | None = None) -> dict:
+def run(folder, *, echo: Callable[[str], None] = print, stop_after_generations: int | None = None,
+        share: Share = Share()) -> dict:
     """Run (or continue) the experiment of a prepared folder; returns its metrics.
 
     stop_after_generations: raise `Interrupted` once this many NEAT generations have run in this call (right
-    after that generation, as a kill would; for testing resumption).
+    after that generation, as a kill would; for testing resumption). share: process 0's place when the run is
+    divided among processes (a kind that divides its runs reads it from the `RunFolder`).
     """
-    rf = RunFolder(folder, echo)
+    rf = RunFolder(folder, echo, share)
     config = config_as_run(folder)
     rf.say(f"run {rf.metrics['config_name']} ({config.experiment}) in {rf.path}")
     budget = Budget(stop_after_generations)

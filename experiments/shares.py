@@ -31,10 +31,11 @@ class SharesIncomplete(RuntimeError):
 
 @dataclasses.dataclass(frozen=True)
 class Share:
-    """Process ``index`` of ``count``."""
+    """Process ``index`` of ``count``; ``wait_s``: how long to wait for another process's files."""
 
     index: int = 0
     count: int = 1
+    wait_s: float = 3600.0
 
     def __post_init__(self):
         if not (isinstance(self.count, int) and self.count >= 1):
@@ -80,23 +81,26 @@ def done(run_folder, share: Share) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def poll(check: Callable[[], object], timeout_s: float, poll_s: float = 2.0):
+    """``check()``'s first value that is not None, trying every ``poll_s`` seconds; None after ``timeout_s``."""
+    start = time.monotonic()
+    while (value := check()) is None:
+        if time.monotonic() - start >= timeout_s:
+            return None
+        time.sleep(poll_s)
+    return value
+
+
 def wait_for_shares(run_folder, count: int, timeout_s: float, say: Callable[[str], None],
                     resume_command: Callable[[int], str], poll_s: float = 2.0) -> list[dict]:
     """Every share's done-file contents (in process order), once all exist; ``SharesIncomplete`` after
     ``timeout_s`` seconds without them, naming the missing processes and the command that finishes each."""
-    start = time.monotonic()
-    announced = False
-    while True:
-        found = [done(run_folder, Share(i, count)) for i in range(count)]
-        missing = [i for i, payload in enumerate(found) if payload is None]
-        if not missing:
-            return found
-        if time.monotonic() - start >= timeout_s:
-            commands = "; ".join(f"process {i}: {resume_command(i)}" for i in missing)
-            raise SharesIncomplete(f"the shares of process(es) {missing} were not done after {timeout_s:g} s "
-                                   f"(no {SHARES_DIR}/processI/{DONE_FILE}); finish them ({commands}), then "
-                                   f"rerun process 0 with --resume to merge")
-        if not announced:
-            say(f"waiting for the shares of process(es) {missing} (up to {timeout_s:g} s)")
-            announced = True
-        time.sleep(poll_s)
+    missing = lambda: [i for i in range(count) if done(run_folder, Share(i, count)) is None]
+    if missing():
+        say(f"waiting for the shares of process(es) {missing()} (up to {timeout_s:g} s)")
+    if poll(lambda: None if missing() else True, timeout_s, poll_s) is None:
+        commands = "; ".join(f"process {i}: {resume_command(i)}" for i in missing())
+        raise SharesIncomplete(f"the shares of process(es) {missing()} were not done after {timeout_s:g} s "
+                               f"(no {SHARES_DIR}/processI/{DONE_FILE}); finish them ({commands}), then "
+                               f"rerun process 0 with --resume to merge")
+    return [done(run_folder, Share(i, count)) for i in range(count)]

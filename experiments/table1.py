@@ -26,6 +26,9 @@ Run folder (kind "table1"):
 
     datasets/position_activation.npz, .json   the training set
     checkpoints/latest.json, checkpoints/genNNNN/runRRR.npz   every run's NEAT state, every few generations
+    shares/processI/             divided among processes (`experiments.shares`): process I's runs I, I + N, ...
+                                 (its checkpoints/ as above, log.txt, done.json with its runs' history);
+                                 process 0 merges them into history.json
     history.json                 per run: champion fitness, mean fitness, hidden nodes per generation
     table1.md                    the table, with the paper's values beside ours
     figures/best_fitness.png, figures/hidden_nodes.png   mean over seeds with 95 % bands, per size
@@ -34,10 +37,14 @@ Run folder (kind "table1"):
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import pathlib
+import shlex
 import shutil
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
@@ -45,8 +52,13 @@ from matplotlib.figure import Figure
 from experiments import datasets, tasks
 from experiments.datasets import PositionActivationSetConfig
 from experiments.figures import save_png
-from experiments.runfolder import Stopped, read_json, write_json
-from experiments.schema import ConfigError, ExperimentConfig, join, neat_config, neat_table, option
+from experiments.runfolder import (
+    CONFIG_AS_RUN, METRICS, Budget, RunError, RunFolder, Stopped, load_metrics, read_json, write_json,
+)
+from experiments.schema import (
+    ConfigError, ExperimentConfig, differences, join, neat_config, neat_table, option, to_dict,
+)
+from experiments.shares import DONE_FILE, SHARES_DIR, Share, done, mark_done, poll, wait_for_shares
 from experiments.stats import mean_ci
 from experiments.training import arm_params
 from jaxneat import NEAT, load_checkpoint, save_checkpoint
@@ -217,32 +229,34 @@ def _progress_line(generation: int, generations: int, plan, infos, timing) -> st
     return " | ".join(parts)
 
 
-def evolve(rf, config, task, budget) -> dict:
-    """Every run for `generations` generations in one NEATBatch, checkpointed every run.checkpoint_every
-    generations (all runs' states, then checkpoints/latest.json naming them, so a kill never leaves a
-    mixed set); resumes from the latest checkpoint."""
+def evolve_runs(rf, config, task, budget, runs: list[int]) -> tuple[list[dict], dict]:
+    """The runs `runs` (indices into `run_plan`) for `generations` generations in one NEATBatch on this
+    process's devices, checkpointed in `rf` every run.checkpoint_every generations (all runs' states, then
+    checkpoints/latest.json naming them, so a kill never leaves a mixed set); resumes from the latest
+    checkpoint. Returns (one history.json entry per run, timing)."""
     plan = run_plan(config)
+    mine = [plan[r] for r in runs]
     neats = {size: NEAT(config.neat_config(size)) for size in config.sizes}
-    batch = NEATBatch([neats[size] for size, _ in plan])
+    batch = NEATBatch([neats[size] for size, _ in mine], devices=jax.local_devices())
     latest = rf.path / "checkpoints" / "latest.json"
     timing = {"compile_s": 0.0, "eval_s": 0.0, "reproduction_s": 0.0, "wall_s": 0.0}
     previous_wall = 0.0
     if latest.exists():
         saved = read_json(latest)
-        states = tuple(load_checkpoint(rf.path / "checkpoints" / saved["folder"] / f"run{r:03d}.npz")
-                       for r in range(len(plan)))
+        states = tuple(load_checkpoint(rf.path / "checkpoints" / saved["folder"] / f"run{r:03d}.npz") for r in runs)
         timing = saved["timing"]
         previous_wall = timing["wall_s"]  # earlier sessions' evolution counts in the stage's wall time
         rf.say(f"[table1] resumed from checkpoints/{saved['folder']} at generation {states[0].generation}")
     else:
-        states = batch.init([seed for _, seed in plan])
-    rf.say(f"[table1] {len(plan)} runs ({len(config.sizes)} sizes x {config.seeds} seeds), "
-           f"{sum(size for size, _ in plan)} genomes per generation, {len(batch.devices)} device(s)")
+        states = batch.init([seed for _, seed in mine])
+    rf.say(f"[table1] {len(mine)}{'' if len(mine) == len(plan) else f' of {len(plan)}'} runs "
+           f"({len(config.sizes)} sizes x {config.seeds} seeds), {sum(size for size, _ in mine)} genomes per "
+           f"generation, {len(batch.devices)} device(s)")
 
     def save(states) -> None:
         generation = states[0].generation
         folder = f"gen{generation:04d}"
-        for r, state in enumerate(states):
+        for r, state in zip(runs, states):
             save_checkpoint(rf.file("checkpoints", folder, f"run{r:03d}.npz"), state)
         previous = read_json(latest)["folder"] if latest.exists() else None
         write_json(latest, {"folder": folder, "generation": generation, "timing": timing})
@@ -250,18 +264,20 @@ def evolve(rf, config, task, budget) -> dict:
             shutil.rmtree(rf.path / "checkpoints" / previous)
 
     saved_generation = states[0].generation
+    step_keys = ("compile_s", "eval_s", "reproduction_s")
     try:
         while states[0].generation < config.generations:
             start = time.perf_counter()
             states, infos, _, step_timing = batch.step(states, task.outputs, task.score)
-            for key, value in step_timing.items():
-                timing[key] += value
+            step_timing["eval_s"] += step_timing["gather_s"]  # one process: the transfer to the host
+            for key in step_keys:
+                timing[key] += step_timing[key]
             timing["wall_s"] += time.perf_counter() - start
             generation = states[0].generation
             best = [info["best_fitness"] for info in infos]
             rf.say(f"[table1] gen {generation - 1:3d}/{config.generations} | best fitness {min(best):.4f} to "
-                   f"{max(best):.4f} over the {len(plan)} runs | eval {1e3 * step_timing['eval_s']:.0f} ms",
-                   _progress_line(generation - 1, config.generations, plan, infos, step_timing))
+                   f"{max(best):.4f} over the {len(mine)} runs | eval {1e3 * step_timing['eval_s']:.0f} ms",
+                   _progress_line(generation - 1, config.generations, mine, infos, step_timing))
             if generation == config.generations or generation % config.run.checkpoint_every == 0:
                 save(states)
                 saved_generation = generation
@@ -271,12 +287,66 @@ def evolve(rf, config, task, budget) -> dict:
             save(states)
         saved = f", saved in checkpoints/{read_json(latest)['folder']}" if latest.exists() else ""
         raise Stopped(f"in stage evolve at generation {states[0].generation}{saved}") from None
-    write_json(rf.file("history.json"), {
-        "runs": [{"size": size, "seed": seed, "best_genome_hidden_nodes": state.best_genome.num_hidden,
-                  "history": _history_rows(state)} for (size, seed), state in zip(plan, states)]})
-    return {"generations": config.generations, "runs": len(plan), "compile_s": timing["compile_s"],
-            "eval_s": timing["eval_s"], "reproduction_s": timing["reproduction_s"],
-            "previous_wall_s": previous_wall}
+    entries = [{"size": size, "seed": seed, "best_genome_hidden_nodes": state.best_genome.num_hidden,
+                "history": _history_rows(state)} for (size, seed), state in zip(mine, states)]
+    return entries, {**{k: timing[k] for k in step_keys}, "previous_wall_s": previous_wall}
+
+
+def evolve_share(folder, config, task, budget, share: Share, echo) -> tuple[list[dict], dict]:
+    """This process's share of the runs in its own folder (`experiments.shares`), then its done-file; a
+    share done before is read back. Returns what `evolve_runs` does."""
+    finished = done(folder, share)
+    if finished is None:
+        sub = RunFolder(share.folder(folder), lambda line: echo(f"[process {share.index}] {line}"))
+        runs = share.runs(len(run_plan(config)))
+        entries, timing = evolve_runs(sub, config, task, budget, runs)
+        mark_done(folder, share, {"runs": runs, "entries": entries, "timing": timing})
+        return entries, timing
+    echo(f"[table1] process {share.index}: share complete before ({SHARES_DIR}/process{share.index}), skipped")
+    return finished["entries"], finished["timing"]
+
+
+def evolve(rf, config, task, budget) -> dict:
+    """Every run of the plan: in one process, or this process's share and then (process 0) the others'
+    shares merged in plan order; writes history.json."""
+    share = rf.share
+    if share.count == 1:
+        entries, timing = evolve_runs(rf, config, task, budget, list(range(len(run_plan(config)))))
+    else:
+        _, own = evolve_share(rf.path, config, task, budget, share, rf.say)
+        resume = lambda i: shlex.join(["python", "-m", "experiments", "run", rf.metrics["source"], "--out",
+                                       str(rf.path), "--num-processes", str(share.count), "--process-id", str(i),
+                                       "--resume"])
+        shares = wait_for_shares(rf.path, share.count, share.wait_s, rf.say, resume)
+        by_run = {r: entry for found in shares for r, entry in zip(found["runs"], found["entries"])}
+        entries = [by_run[r] for r in range(len(run_plan(config)))]
+        # Device and host seconds summed over the processes; the stage's wall time is process 0's.
+        timing = {k: sum(found["timing"][k] for found in shares) for k in ("compile_s", "eval_s", "reproduction_s")}
+        timing.update(previous_wall_s=own["previous_wall_s"], processes=share.count)
+    write_json(rf.file("history.json"), {"runs": entries})
+    return {"generations": config.generations, "runs": len(entries), **timing}
+
+
+def run_share(folder, config, share: Share, resume: bool, echo=print) -> None:
+    """Process `share.index` > 0 of a table1 run divided among processes: waits for process 0 to create the
+    run folder and its dataset, checks that it runs the same config, then evolves its share."""
+    folder = pathlib.Path(folder)
+    ready = lambda: True if (folder / METRICS).exists() and "datasets.position_activation" in load_metrics(
+        folder)["stages"] else None
+    if not ready():
+        echo(f"[table1] process {share.index}: waiting for process 0's run folder and dataset in {folder}")
+    if poll(ready, share.wait_s) is None:
+        raise RunError(f"{folder}: process 0 did not create the run folder and its dataset within {share.wait_s:g} s "
+                       "(start process 0 with the same command and --process-id 0)")
+    changed = differences(read_json(folder / CONFIG_AS_RUN), json.loads(json.dumps(to_dict(config))))
+    if changed:
+        raise RunError(f"process {share.index}: the config differs from process 0's in {folder}, at: "
+                       f"{', '.join(changed[:8])}")
+    if share.folder(folder).exists() and not resume:
+        raise RunError(f"{share.folder(folder)} exists: pass --resume to continue this process's share")
+    task = PositionActivationTask(datasets.Dataset.load(folder / "datasets" / "position_activation"))
+    evolve_share(folder, config, task, Budget(None), share, echo)
+    echo(f"[table1] process {share.index}: share complete ({share.folder(folder) / DONE_FILE})")
 
 
 def summaries(history: dict, peak_tolerance: float) -> dict:

@@ -17,8 +17,14 @@ generations (compiles) it times ``--generations`` generations of ``NEATBatch.ste
 The host fraction printed is (reproduction + agree) / generation of the 1-process run: the part that more
 processes do not divide (docs/distributed.md turns it into expected speed-ups).
 
+``--sweep`` times a small table1 sweep instead (``--sweep-set`` overrides of the shipped table1 config),
+through the command line, in 1 process and divided among N (``--num-processes N --process-id I``): the
+whole wall time, the evolve stage, and the rest (start-up, dataset, merge, table, figures), which more
+processes do not divide.
+
     python -m experiments.bench.distributed
     python -m experiments.bench.distributed --pop 512 --processes 1 2 --generations 3
+    python -m experiments.bench.distributed --sweep
 """
 
 from __future__ import annotations
@@ -32,7 +38,6 @@ import tempfile
 import time
 
 import jax
-import jax.numpy as jnp
 import jaxarm
 import numpy as np
 from jax.experimental import multihost_utils
@@ -54,6 +59,9 @@ def parse(argv=None):
     parser.add_argument("--steps", type=int, default=10, help="control steps (50 ms) per reach")
     parser.add_argument("--warmup", type=int, default=2, help="untimed generations first (compiles)")
     parser.add_argument("--generations", type=int, default=3, help="timed generations")
+    parser.add_argument("--sweep", action="store_true", help="time a table1 sweep instead")
+    parser.add_argument("--sweep-set", nargs="+", default=["sizes=[50, 100]", "seeds=4", "generations=30"],
+                        metavar="KEY=VALUE", help="overrides of the table1 config for --sweep")
     parser.add_argument("--worker", nargs=3, metavar=("COORDINATOR", "NUM_PROCESSES", "PROCESS_ID"),
                         help=argparse.SUPPRESS)
     parser.add_argument("--result", help=argparse.SUPPRESS)
@@ -122,6 +130,36 @@ def launch(args, num_processes: int, result: str) -> None:
             raise SystemExit(f"distributed bench: a worker failed (exit code {process.returncode}):\n{log.read()}")
 
 
+def sweep(args) -> None:
+    """The table1 sweep in 1 process and divided among N, through the command line."""
+    overrides = [part for assignment in args.sweep_set for part in ("--set", assignment)]
+    print(f"table1 sweep ({', '.join(args.sweep_set)}), through `python -m experiments run table1`")
+    print("\n| processes | wall s | evolve stage s | rest s | speed-up | load (1 min) before/after |")
+    print("|---|---|---|---|---|---|")
+    base = None
+    for n in args.processes:
+        with tempfile.TemporaryDirectory() as tmp:
+            load, start = os.getloadavg()[0], time.perf_counter()
+            processes, logs = [], []
+            for i in range(n):
+                flags = [] if n == 1 else ["--num-processes", str(n), "--process-id", str(i)]
+                logs.append(tempfile.TemporaryFile("w+"))
+                processes.append(subprocess.Popen(
+                    [sys.executable, "-m", "experiments", "run", "table1", "--out", f"{tmp}/run", *overrides,
+                     *flags], stdout=logs[-1], stderr=subprocess.STDOUT,
+                    preexec_fn=lambda i=i: os.sched_setaffinity(0, {i})))
+            for process, log in zip(processes, logs):
+                if process.wait():
+                    log.seek(0)
+                    raise SystemExit(f"distributed bench: a sweep process failed:\n{log.read()}")
+            wall = time.perf_counter() - start
+            with open(f"{tmp}/run/metrics.json") as f:
+                evolve = json.load(f)["stages"]["evolve"]["wall_s"]
+        base = base or wall
+        print(f"| {n} | {wall:.1f} | {evolve:.1f} | {wall - evolve:.1f} | {base / wall:.2f}x | "
+              f"{load:.2f} / {os.getloadavg()[0]:.2f} |")
+
+
 def main(argv=None) -> None:
     args = parse(argv)
     if args.worker:
@@ -129,6 +167,8 @@ def main(argv=None) -> None:
     cores = os.cpu_count() or 1
     if max(args.processes) > cores:
         raise SystemExit(f"--processes: at most {cores} (one core each on this machine)")
+    if args.sweep:
+        return sweep(args)
     print(f"closed-loop fitness, population {args.pop}, {args.reaches} reaches x {args.steps} control steps; "
           f"{args.generations} timed generations after {args.warmup}; jax {jax.__version__}")
     results = {}
