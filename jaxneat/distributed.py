@@ -30,7 +30,7 @@ import jax
 import numpy as np
 from jax.experimental import multihost_utils
 
-from jaxneat.neat import NEATState
+from jaxneat.state import NEATState
 
 DIGEST_WORDS = 4  # 16 bytes of BLAKE2b: an accidental match of two different states is out of the question
 
