@@ -106,13 +106,16 @@ def run(args):
         except ConfigError as error:
             raise UsageError(f"--resume: the overrides {folder} was run with ({' '.join(recorded)}) do not apply "
                              f"to {path}: {error}") from None
-    if share.count > 1 and config.experiment != "table1":
-        raise UsageError(f"--num-processes: only the table1 kind divides its runs among processes, not "
-                         f"{config.experiment!r}")
+    run_share = {"table1": table1.run_share, "reach": seeds.run_share}.get(config.experiment)
+    if config.experiment == "reach" and not config.seeds:
+        run_share = None  # one seed: nothing to divide
+    if share.count > 1 and run_share is None:
+        raise UsageError(f"--num-processes: only table1 and a reach config with several `seeds` divide their runs "
+                         f"among processes, not this {config.experiment!r} config")
     processes = [] if share.count == 1 else ["--num-processes", str(share.count), "--process-id", str(share.index)]
     try:
         if share.index > 0:  # process 0 owns the run folder; the others add their shares to it
-            table1.run_share(folder, config, share, args.resume)
+            run_share(folder, config, share, args.resume)
         else:
             runfolder.prepare(folder, config, config_name=name, source=str(path), source_text=text,
                               assignments=assignments, resume=args.resume)
@@ -136,7 +139,8 @@ def add_run(subparsers):
                              "(value: a TOML literal); repeatable")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out (default: the last "
                         "runs/CONFIG-seedN) where it stopped, with the --seed / --set it was started with")
-    group = parser.add_argument_group("a run divided among processes (table1; docs/distributed.md)")
+    group = parser.add_argument_group("a run divided among processes (table1, reach with several seeds; "
+                                      "docs/distributed.md)")
     group.add_argument("--num-processes", type=int, metavar="N", help="processes the runs are divided among")
     group.add_argument("--process-id", type=int, metavar="I", help="this process (0 .. N-1): runs I, I+N, ...; "
                        "process 0 merges the shares")

@@ -186,6 +186,14 @@ def recorded_overrides(folder) -> list[str]:
     return overrides
 
 
+def check_same_config(folder, config, who: str) -> None:
+    """A RunError unless ``config`` is the one ``folder`` was run with (naming the differing keys)."""
+    changed = differences(read_json(pathlib.Path(folder) / CONFIG_AS_RUN), json.loads(json.dumps(to_dict(config))))
+    if changed:
+        raise RunError(f"{who}: the config differs from the one {folder} was run with, at: "
+                       f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")
+
+
 def prepare(folder, config, *, config_name: str, source: str, source_text: str, assignments=(),
             resume: bool = False) -> pathlib.Path:
     """Create a new run folder (config.toml, config.json, metrics.json, which records `assignments`, the
@@ -196,11 +204,7 @@ def prepare(folder, config, *, config_name: str, source: str, source_text: str, 
     if resume:
         if not (folder / CONFIG_AS_RUN).exists() or not (folder / METRICS).exists():
             raise RunError(f"--resume: {folder} holds no run (no {CONFIG_AS_RUN} / {METRICS})")
-        saved = read_json(folder / CONFIG_AS_RUN)
-        changed = differences(saved, json.loads(json.dumps(as_run)))
-        if changed:
-            raise RunError(f"--resume: the config differs from the one {folder} was run with, at: "
-                             f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")
+        check_same_config(folder, config, "--resume")
         return folder
     if folder.exists() and not folder.is_dir():
         raise RunError(f"{folder}: is a file, not a run folder")

@@ -1,11 +1,13 @@
 """A sweep divided among processes that share one run folder (a shared file system, as on a cluster).
 
-Process i of N takes the runs i, i + N, i + 2N, ... of the sweep's plan and runs them as one run folder of
-its own, ``shares/processI/`` below the run folder (its own checkpoints, log and metrics, so a lost process is
-restarted alone with ``--resume`` and the same flags); when its share is complete it writes
-``shares/processI/done.json``. Process 0 then waits for every share's done-file and merges them into the run
-folder. The processes exchange nothing else: no connection between them is needed, and none is made
-(``--distributed`` joins the cluster only to learn the process count and index from it, then leaves).
+Process i of N takes the runs i, i + N, i + 2N, ... of the sweep's plan. Table I (``experiments.table1``)
+runs them as one batch in a folder of their own, ``shares/processI/`` below the run folder (its own
+checkpoints and log, so a lost process is restarted alone with ``--resume`` and the same flags), and writes
+``shares/processI/done.json`` when the share is complete; a reach run over seeds (``experiments.seeds``)
+gives process i the seeds i, i + N, ..., each already a complete run folder of its own. Process 0 then
+waits for every share and merges them into the run folder. The processes exchange nothing else: no
+connection between them is needed, and none is made (``--distributed`` joins the cluster only to learn the
+process count and index from it, then leaves).
 """
 
 from __future__ import annotations

@@ -37,7 +37,6 @@ Run folder (kind "table1"):
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
 import shlex
@@ -53,11 +52,9 @@ from experiments import datasets, tasks
 from experiments.datasets import PositionActivationSetConfig
 from experiments.figures import save_png
 from experiments.runfolder import (
-    CONFIG_AS_RUN, METRICS, Budget, RunError, RunFolder, Stopped, load_metrics, read_json, write_json,
+    METRICS, Budget, RunError, RunFolder, Stopped, check_same_config, load_metrics, read_json, write_json,
 )
-from experiments.schema import (
-    ConfigError, ExperimentConfig, differences, join, neat_config, neat_table, option, to_dict,
-)
+from experiments.schema import ConfigError, ExperimentConfig, join, neat_config, neat_table, option
 from experiments.shares import DONE_FILE, SHARES_DIR, Share, done, mark_done, poll, wait_for_shares
 from experiments.stats import mean_ci
 from experiments.training import arm_params
@@ -338,10 +335,7 @@ def run_share(folder, config, share: Share, resume: bool, echo=print) -> None:
     if poll(ready, share.wait_s) is None:
         raise RunError(f"{folder}: process 0 did not create the run folder and its dataset within {share.wait_s:g} s "
                        "(start process 0 with the same command and --process-id 0)")
-    changed = differences(read_json(folder / CONFIG_AS_RUN), json.loads(json.dumps(to_dict(config))))
-    if changed:
-        raise RunError(f"process {share.index}: the config differs from process 0's in {folder}, at: "
-                       f"{', '.join(changed[:8])}")
+    check_same_config(folder, config, f"process {share.index}")
     if share.folder(folder).exists() and not resume:
         raise RunError(f"{share.folder(folder)} exists: pass --resume to continue this process's share")
     task = PositionActivationTask(datasets.Dataset.load(folder / "datasets" / "position_activation"))

@@ -94,6 +94,11 @@ def check_refinement(out):
     assert int(match.group(2)) >= 1  # Adam on the MSE improves some species' best genome within 50 steps
 
 
+def check_distributed_script(out):
+    (best,) = numbers(r"^process 0 of 1: best fitness ([\d.]+)$", out.strip())
+    assert 3.0 < best <= 4.0  # as the XOR run above
+
+
 # One entry per python block of each documentation file, in order: (file, what it is, check of its stdout,
 # code run after it in the same process to check its variables).
 BLOCKS = [
@@ -107,6 +112,7 @@ BLOCKS = [
     ("docs/jaxneat.md", "jaxneat: recurrent networks with memory", check_recurrent_run, ""),
     ("docs/jaxneat.md", "NEATBatch", check_neat_batch, ""),
     ("docs/jaxneat.md", "gradient refinement", check_refinement, ""),
+    ("docs/distributed.md", "one population across processes, run alone", check_distributed_script, ""),
 ]
 DOCUMENTS = ["README.md", *sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md"))]
 

@@ -162,8 +162,24 @@ def test_bad_process_flags_are_one_line_errors(capsys, tmp_path):
                            (["--num-processes", "2", "--process-id", "0"], "--out: a run divided among processes"),
                            (["--distributed", "--process-id", "0"], "--distributed: detects the cluster itself"),
                            (["--num-processes", "2", "--process-id", "1", "--out", out],
-                            "only the table1 kind divides its runs among processes, not 'reach'")):
+                            "only table1 and a reach config with several `seeds` divide their runs among processes, not this 'reach'")):
         assert main(["run", "smoke", *flags]) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_reach_run_of_two_seeds_divided_among_two_processes_completes(tmp_path):
+    """Seed 0 in process 0, seed 1 in process 1 (each a complete run folder of its own); process 0 waits for
+    seed 1 and writes the statistics over both seeds."""
+    out = tmp_path / "seeds"
+    argv = lambda i: divided("smoke", out, i, "--set", "seeds=[0, 1]")
+    processes = [start(argv(i)) for i in (0, 1)]
+    outputs = [finish(process) for process in processes]
+    assert "[seed 1]" not in outputs[0] and "[seed 0]" not in outputs[1]  # each ran only its own seed
+    metrics = read(out / "metrics.json")
+    assert metrics["complete"] and [row["seed"] for row in metrics["per_seed"]] == [0, 1]
+    for seed in (0, 1):
+        seed_metrics = read(out / "seeds" / f"seed{seed}" / "metrics.json")
+        assert seed_metrics["complete"] and seed_metrics["seed"] == seed
+    assert "held % seed 0 | held % seed 1" in (out / "reach_seeds.md").read_text()
