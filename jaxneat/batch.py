@@ -79,9 +79,9 @@ class NEATBatch:
         self.devices = tuple(jax.devices() if devices is None else devices)
         self.mesh = Mesh(np.array(self.devices), (AXIS,))
         self.sharding = NamedSharding(self.mesh, PartitionSpec(AXIS))
-        self.multiprocess = spans_processes(self.devices)
-        self._local_shards = [d for d, device in enumerate(self.devices)
-                              if device.process_index == jax.process_index()]
+        self.multiprocess = spans_processes(self.devices)  # some devices are other processes'
+        # The shards (indices into devices) this process compiles and evaluates: those of its own devices.
+        self.local_shards = [d for d, device in enumerate(self.devices) if device.process_index == jax.process_index()]
         self._evaluators: dict[Callable, Callable] = {}
 
     @property
@@ -107,7 +107,7 @@ class NEATBatch:
         D = len(self.devices)
         shard = -(-int(offsets[-1]) // D)
         rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
-        parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in self._local_shards]
+        parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in self.local_shards]
         compile_part = lambda part, sizes=None: compile_networks(
             part, activations=self.activations, depth_capacity=self.depth_capacity, min_sizes=sizes)
         compiled = [compile_part(part) for part in parts]
@@ -130,7 +130,7 @@ class NEATBatch:
     def _assemble(self, shards: list[Networks]) -> Networks:
         """One ``Networks`` of D shards, shard d on device d (the genome axis sharded over the mesh), from
         the shards of this process's devices."""
-        devices = [self.devices[d] for d in self._local_shards]
+        devices = [self.devices[d] for d in self.local_shards]
 
         def leaf(*arrays):
             shape = (len(self.devices) * arrays[0].shape[0],) + arrays[0].shape[1:]

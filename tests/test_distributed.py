@@ -40,7 +40,7 @@ WORKER = textwrap.dedent("""
     neats = [NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=3, pop_size=size, node_add_prob=0.3,
                                     conn_add_prob=0.4)) for size in sizes]
     batch = NEATBatch(neats)
-    result = {"devices": len(batch.devices), "local_shards": batch._local_shards, "outputs": [], "fitness": []}
+    result = {"devices": len(batch.devices), "local_shards": batch.local_shards, "outputs": [], "fitness": []}
     states = batch.init([0, 1])
     for _ in range(generations):
         nets = batch.networks(states)

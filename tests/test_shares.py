@@ -162,7 +162,7 @@ def test_bad_process_flags_are_one_line_errors(capsys, tmp_path):
                            (["--num-processes", "2", "--process-id", "0"], "--out: a run divided among processes"),
                            (["--distributed", "--process-id", "0"], "--distributed: detects the cluster itself"),
                            (["--num-processes", "2", "--process-id", "1", "--out", out],
-                            "only table1 and a reach config with several `seeds` divide their runs among processes, not this 'reach'")):
+                            "divide their runs among processes, not this 'reach' config")):
         assert main(["run", "smoke", *flags]) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1, err
