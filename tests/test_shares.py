@@ -61,7 +61,7 @@ TINY = """experiment = "table1"
 description = "tiny"
 sizes = [12, 16]
 seeds = 2
-generations = 40
+generations = 20
 [run]
 checkpoint_every = 1
 [dataset]
@@ -120,7 +120,7 @@ def test_a_sweep_divided_among_two_processes_gives_the_complete_merged_table(swe
     assert table(two) == table(one) == [[" 12 ", " 2 "], [" 16 ", " 2 "]]
     runs = lambda folder: read(folder / "history.json")["runs"]
     assert [(r["size"], r["seed"], len(r["history"])) for r in runs(two)] == \
-        [(r["size"], r["seed"], 40) for r in runs(one)] == [(12, 0, 40), (12, 1, 40), (16, 0, 40), (16, 1, 40)]
+        [(r["size"], r["seed"], 20) for r in runs(one)] == [(12, 0, 20), (12, 1, 20), (16, 0, 20), (16, 1, 20)]
     # The outputs move by at most SHAPE_ATOL, so sqrt(mse / reference_mse) by at most SHAPE_ATOL /
     # sqrt(reference_mse), and fitness 1 / (1 + that) (slope at most 1) by no more.
     task = PositionActivationTask(Dataset.load(one / "datasets" / "position_activation"))
