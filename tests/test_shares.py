@@ -171,9 +171,11 @@ def test_bad_process_flags_are_one_line_errors(capsys, tmp_path):
 
 def test_a_reach_run_of_two_seeds_divided_among_two_processes_completes(tmp_path):
     """Seed 0 in process 0, seed 1 in process 1 (each a complete run folder of its own); process 0 waits for
-    seed 1 and writes the statistics over both seeds."""
+    seed 1 and writes the statistics over both seeds. (Only the Position-Angle network is trained, the
+    cheapest: the division is what is tested.)"""
     out = tmp_path / "seeds"
-    argv = lambda i: divided("smoke", out, i, "--set", "seeds=[0, 1]")
+    argv = lambda i: divided("smoke", out, i, "--set", "seeds=[0, 1]", "--set",
+                             'evaluation.combinations=["reference", "neat_pa+classical"]')
     processes = [start(argv(i)) for i in (0, 1)]
     outputs = [finish(process) for process in processes]
     assert "[seed 1]" not in outputs[0] and "[seed 0]" not in outputs[1]  # each ran only its own seed
