@@ -26,6 +26,7 @@ import numpy as np
 
 from experiments.reach_metrics import reach_table
 from experiments.schema import differences, to_dict
+from experiments.shares import Share
 from jaxneat.genome_io import write_atomically
 from jaxneat.report import counted
 
@@ -115,11 +116,14 @@ def check_writable(path, what: str) -> None:
 
 
 class RunFolder:
-    """The files of one run: paths, metrics.json (progress and results) and the progress log."""
+    """The files of one run: paths, metrics.json (progress and results) and the progress log; `share`: this
+    process's place among the processes the run is divided among (`experiments.shares`; one process by
+    default)."""
 
-    def __init__(self, path, echo: Callable[[str], None] = print):
+    def __init__(self, path, echo: Callable[[str], None] = print, share: Share = Share()):
         self.path = pathlib.Path(path)
         self.echo = echo
+        self.share = share
         self.metrics = load_metrics(self.path) if (self.path / METRICS).exists() else None
 
     def file(self, *parts) -> pathlib.Path:
@@ -182,6 +186,14 @@ def recorded_overrides(folder) -> list[str]:
     return overrides
 
 
+def check_same_config(folder, config, who: str) -> None:
+    """A RunError unless ``config`` is the one ``folder`` was run with (naming the differing keys)."""
+    changed = differences(read_json(pathlib.Path(folder) / CONFIG_AS_RUN), json.loads(json.dumps(to_dict(config))))
+    if changed:
+        raise RunError(f"{who}: the config differs from the one {folder} was run with, at: "
+                       f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")
+
+
 def prepare(folder, config, *, config_name: str, source: str, source_text: str, assignments=(),
             resume: bool = False) -> pathlib.Path:
     """Create a new run folder (config.toml, config.json, metrics.json, which records `assignments`, the
@@ -192,11 +204,7 @@ def prepare(folder, config, *, config_name: str, source: str, source_text: str, 
     if resume:
         if not (folder / CONFIG_AS_RUN).exists() or not (folder / METRICS).exists():
             raise RunError(f"--resume: {folder} holds no run (no {CONFIG_AS_RUN} / {METRICS})")
-        saved = read_json(folder / CONFIG_AS_RUN)
-        changed = differences(saved, json.loads(json.dumps(as_run)))
-        if changed:
-            raise RunError(f"--resume: the config differs from the one {folder} was run with, at: "
-                             f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")
+        check_same_config(folder, config, "--resume")
         return folder
     if folder.exists() and not folder.is_dir():
         raise RunError(f"{folder}: is a file, not a run folder")
