@@ -46,6 +46,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from experiments.envs.cart_pole import CartPole
 from experiments.runner import write_json
@@ -173,8 +174,7 @@ def _es_name(strategy) -> str:
 
 
 def make_strategies(pop_size: int, names) -> dict:
-    import optax
-    from evosax.algorithms import SNES, Open_ES
+    from evosax.algorithms import SNES, Open_ES  # an optional extra (bench): imported only when compared
 
     solution = mlp_zeros(4, 2)
     made = {"SNES": lambda: SNES(pop_size, solution),
