@@ -396,11 +396,13 @@ def evaluation_targets(rf: RunFolder, config, p):
     """(held-out targets (n, 2), start postures (k, 3)): targets at least min_distance_m from every training
     target (the Position-Angle set's and the closed-loop reaches')."""
     ev = config.evaluation
-    exclude = [np.asarray(_dataset(rf, "position_angle").meta["params"]["targets_m"], np.float64).reshape(-1, 2)]
+    exclude = [np.zeros((0, 2))]  # a run that trains no controller builds no set: nothing to exclude
+    if (rf.path / "datasets" / "position_angle.npz").exists():
+        exclude.append(np.asarray(_dataset(rf, "position_angle").meta["params"]["targets_m"], np.float64).reshape(-1, 2))
     if (rf.path / "datasets" / "closed_loop_reaches.npz").exists():
         exclude.append(np.asarray(_dataset(rf, "closed_loop_reaches").targets, np.float64))
     targets = reach_metrics.held_out_targets(p, ev.n_targets, ev.seed, np.concatenate(exclude), ev.min_distance_m,
-                                     ev.range_fraction)
+                                             ev.range_fraction)
     starts = reach_metrics.start_postures(p, ev.n_starts, ev.starts_seed, ev.range_fraction)
     return np.asarray(targets), np.asarray(starts)
 

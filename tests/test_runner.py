@@ -121,6 +121,16 @@ def test_resume_refuses_another_config(tmp_path):
         start(tmp_path, text)
 
 
+def test_a_run_of_classical_combinations_only_trains_nothing_and_evaluates(tmp_path):
+    """With no NEAT part in any combination, no controller is trained and no training set is built: the
+    held-out targets then exclude nothing, and the evaluation runs."""
+    start(tmp_path, SMOKE.read_text(), assignments=['evaluation.combinations=["reference"]'])
+    metrics = runner.run(tmp_path, echo=lambda line: None)
+    assert list(metrics["reach"]) == ["reference"] and "summary" in metrics["reach"]["reference"]
+    assert not (tmp_path / "controllers").exists() or not any((tmp_path / "controllers").glob("*.npz"))
+    assert not (tmp_path / "datasets" / "position_angle.npz").exists()
+
+
 def test_restart_fitness_clears_stagnation_and_the_best_genome():
     from jaxneat import NEAT, NEATConfig
 
