@@ -22,7 +22,7 @@ from jaxneat.innovation import InnovationRecord
 from jaxneat.neat import NEAT, CompleteExtinctionError, RunResult
 from jaxneat.state import NEATState, replace_parameters
 from jaxneat.network import (
-    Networks, compile_networks, forward, forward_population, population_loss, with_parameters,
+    Networks, compile_networks, forward, forward_population, population_evaluator, population_loss, with_parameters,
 )
 from jaxneat.recurrent import (
     RecurrentNetworks, compile_recurrent, recurrent_state, recurrent_step, recurrent_step_one,
@@ -42,7 +42,8 @@ __all__ = [
     "genome_from_dict", "genome_to_dict", "load_genome", "save_genome",
     "InnovationRecord",
     "NEAT", "CompleteExtinctionError", "NEATState", "RunResult", "replace_parameters",
-    "Networks", "compile_networks", "forward", "forward_population", "population_loss", "with_parameters",
+    "Networks", "compile_networks", "forward", "forward_population", "population_evaluator", "population_loss",
+    "with_parameters",
     "RecurrentNetworks", "compile_recurrent", "recurrent_state", "recurrent_step", "recurrent_step_one",
     "Checkpointer", "Reporter", "StdOutReporter", "format_info",
     "SpeciesSet", "compatibility",

@@ -7,7 +7,7 @@ The environment is any object with
 
 (gymnax environments, or your own; gymnax 1.x's ``step`` returns ``(obs, state, reward, terminated,
 truncated, info)``, also accepted, with done = terminated or truncated). :func:`episode_returns` plays ``num_episodes`` episodes of at most
-``max_steps`` steps with every genome of ``nets`` (feed-forward ``Networks`` through ``forward_population``,
+``max_steps`` steps with every genome of ``nets`` (feed-forward ``Networks`` through ``population_evaluator``,
 or ``RecurrentNetworks`` through ``recurrent_step``, their node values reset to zero at the start of every
 episode) and gives the (P, episodes) undiscounted returns; :func:`evaluate_episodes` their mean per genome,
 ready as a fitness.
@@ -43,7 +43,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from jaxneat.network import forward_population
+from jaxneat.network import population_evaluator
 from jaxneat.network_build import Networks
 from jaxneat.recurrent import RecurrentNetworks, recurrent_state, recurrent_step
 
@@ -86,7 +86,8 @@ def _policy(nets):
     if isinstance(nets, RecurrentNetworks):
         return (lambda episodes: recurrent_state(nets, (episodes,))), functools.partial(recurrent_step, nets)
     if isinstance(nets, Networks):
-        return (lambda episodes: jnp.zeros((nets.size, episodes))), lambda net_state, obs: (net_state, forward_population(nets, obs))
+        evaluate = population_evaluator(nets)  # built once, outside the episode loop
+        return (lambda episodes: jnp.zeros((nets.size, episodes))), lambda net_state, obs: (net_state, evaluate(obs))
     raise TypeError(f"nets: expected jaxneat Networks or RecurrentNetworks, got {type(nets).__name__}")
 
 

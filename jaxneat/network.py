@@ -10,9 +10,9 @@ moves a contiguous row of samples:
    multiplied: the outputs, the sources and, inside their level's step, the level nodes.
 2. Only nodes that feed another node need a value inside the network: the depth-1 ones ("sources") are
    activated straight from their GEMM row, the deeper ones ("level nodes") one step per level, each step
-   gathering the values of their non-input sources. The steps run in a ``lax.scan`` over the depth capacity
-   whose unused steps are skipped (``lax.cond`` on the traced number of levels in use), so a deeper
-   population changes no shape, and the loop stays differentiable.
+   gathering the values of their non-input sources. The steps run in a while loop over the traced number of
+   levels in use, so a deeper population changes no shape; reverse mode differentiates the same steps as a
+   ``lax.scan`` over the depth capacity that skips the unused ones (a custom VJP).
 3. Every output is ``activation(its GEMM row + its connections from non-input nodes)`` in one final step.
 
 The population-wide lists (sources, each level's nodes and connections, the connections into outputs) are
@@ -47,6 +47,7 @@ __all__ = [
     "forward_population",
     "list_capacities",
     "node_depths",
+    "population_evaluator",
     "population_loss",
     "reserved_sizes",
     "with_parameters",
@@ -157,6 +158,58 @@ def _population_dense(nets: Networks) -> _Dense:
     )
 
 
+def _level_step(activations, width, sources, inputs_kind, pool, inputs, index, step):
+    """Level ``index`` of the pool: its nodes' input-GEMM rows (from the shared inputs ``x_t`` or from the
+    per-genome GEMM ``rows``) plus their connections from the pool, activated and written in place."""
+    level_z = step.w_in @ inputs if inputs_kind == "shared" else inputs[step.z_row]
+    pre = level_z + jax.ops.segment_sum(step.w[:, None] * pool[step.src], step.tgt, num_segments=width,
+                                        indices_are_sorted=True)
+    # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
+    block = jax.lax.optimization_barrier(_activate(pre, step.act, activations))
+    return jax.lax.dynamic_update_slice(pool, block, (sources + width * index, 0))
+
+
+def _levels_scan(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels):
+    """Every level in use, as a scan over the depth capacity skipping the unused ones (differentiable)."""
+    def level(pool, per_level):
+        index, step = per_level
+        pool = jax.lax.cond(index < num_levels,
+                            lambda pool: _level_step(activations, width, sources, inputs_kind, pool, inputs, index,
+                                                     step),
+                            lambda pool: pool, pool)
+        return pool, None
+
+    return jax.lax.scan(level, pool, (jnp.arange(levels.z_row.shape[0]), levels))[0]
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3))
+def _run_levels(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels):
+    """The same pool as ``_levels_scan`` from a while loop over the levels in use only (an unused level
+    still costs a skipped step in the scan, which dominates on small batches such as one environment step).
+    Reverse mode (not defined for while loops) differentiates ``_levels_scan`` instead."""
+    def body(carry):
+        index, pool = carry
+        step = jax.tree.map(lambda a: a[index], levels)
+        return index + 1, _level_step(activations, width, sources, inputs_kind, pool, inputs, index, step)
+
+    return jax.lax.while_loop(lambda carry: carry[0] < num_levels, body, (jnp.zeros((), jnp.int32), pool))[1]
+
+
+def _run_levels_forward(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels):
+    pool_out = _run_levels(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels)
+    return pool_out, (pool, inputs, levels, num_levels)
+
+
+def _run_levels_backward(activations, width, sources, inputs_kind, residuals, cotangent):
+    pool, inputs, levels, num_levels = residuals
+    _, pullback = jax.vjp(lambda pool, inputs, levels: _levels_scan(activations, width, sources, inputs_kind, pool,
+                                                                    inputs, levels, num_levels), pool, inputs, levels)
+    return (*pullback(cotangent), None)
+
+
+_run_levels.defvjp(_run_levels_forward, _run_levels_backward)
+
+
 def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
     """Outputs (P, O, S) of every genome for one chunk of samples: x_t (I+1, S) shared by every genome (one
     GEMM per kind of row, computing only the needed rows: slicing one large GEMM result is much slower on
@@ -168,30 +221,15 @@ def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
     lv = dense.levels
     if x_t.ndim == 2:
         out, z_source = dense.w_out @ x_t, dense.w_source @ x_t
-        level_z = lambda step: step.w_in @ x_t
     else:
         z = jnp.einsum("pki,pis->pks", dense.w_in, x_t)
         rows = z.reshape(P * nets.node_mask.shape[1], -1)
         out, z_source = z[:, :O].reshape(-1, z.shape[2]), rows[dense.source_z_row]
-        level_z = lambda step: rows[step.z_row]
     S = out.shape[1]
     pool = jnp.concatenate([_activate(z_source, dense.source_act, nets.activations),
                             jnp.zeros(((s.depth_capacity - 1) * W + 1, S), out.dtype)])
-
-    def compute(pool, start, step):
-        pre = level_z(step) + jax.ops.segment_sum(step.w[:, None] * pool[step.src], step.tgt, num_segments=W,
-                                                  indices_are_sorted=True)
-        # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
-        block = jax.lax.optimization_barrier(_activate(pre, step.act, nets.activations))
-        return jax.lax.dynamic_update_slice(pool, block, (start, 0))
-
-    def level(pool, per_level):
-        index, step = per_level
-        pool = jax.lax.cond(index < dense.num_levels, compute, lambda pool, *_: pool, pool,
-                            s.sources + W * index, step)
-        return pool, None
-
-    pool, _ = jax.lax.scan(level, pool, (jnp.arange(s.depth_capacity - 1), lv))
+    pool = _run_levels(nets.activations, W, s.sources, "rows" if x_t.ndim == 3 else "shared", pool,
+                       rows if x_t.ndim == 3 else x_t, lv, dense.num_levels)
     out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
                                     num_segments=P * O, indices_are_sorted=True)
     return _activate(out, dense.out_act, nets.activations).reshape(P, O, S)
@@ -217,23 +255,35 @@ def _chunks(x, num_inputs: int, chunk_size: int | None, leading: tuple[int, ...]
     return jnp.swapaxes(x, -1, -2), (jnp.arange(n * chunk) < S).reshape(n, chunk)
 
 
+def population_evaluator(nets: Networks, chunk_size: int | None = None) -> Callable:
+    """``forward_population(nets, ., chunk_size)`` as a function of the inputs alone, with the population's
+    evaluation arrays built once: inside a loop over time steps (an environment episode, a simulated reach)
+    build it before the loop and call it every step (XLA does not hoist that work out of a while loop)."""
+    dense = _population_dense(nets)
+
+    def evaluate(x) -> jax.Array:
+        x = jnp.asarray(x, jnp.float32)
+        single = x.ndim == 1
+        leading = (nets.size,) if x.ndim == 3 else ()
+        x_t, _ = _chunks(x[None] if single else x, nets.num_inputs, chunk_size, leading)
+        out = jax.lax.map(lambda chunk: _population_chunk(nets, dense, chunk), x_t)  # (n, P, O, chunk)
+        n, P, O, chunk = out.shape
+        out = out.transpose(1, 0, 3, 2).reshape(P, n * chunk, O)
+        return out[:, 0] if single else out[:, :x.shape[-2]]
+
+    return evaluate
+
+
 @functools.partial(jax.jit, static_argnames=("chunk_size",))
 def forward_population(nets: Networks, x, chunk_size: int | None = None) -> jax.Array:
     """Every genome on the same inputs: x (batch, I) -> (P, batch, O), x (I,) -> (P, O); or each genome on
     its own inputs: x (P, batch, I) -> (P, batch, O) (e.g. one simulated arm per genome).
 
     ``chunk_size`` evaluates the batch in chunks of that many samples (default: one chunk), which bounds
-    the working memory; the result is the same.
+    the working memory; the result is the same. Called every step of a loop, ``population_evaluator``
+    saves rebuilding the population's arrays each time.
     """
-    x = jnp.asarray(x, jnp.float32)
-    single = x.ndim == 1
-    leading = (nets.size,) if x.ndim == 3 else ()
-    x_t, _ = _chunks(x[None] if single else x, nets.num_inputs, chunk_size, leading)
-    dense = _population_dense(nets)
-    out = jax.lax.map(lambda chunk: _population_chunk(nets, dense, chunk), x_t)  # (n, P, O, chunk)
-    n, P, O, chunk = out.shape
-    out = out.transpose(1, 0, 3, 2).reshape(P, n * chunk, O)
-    return out[:, 0] if single else out[:, :x.shape[-2]]
+    return population_evaluator(nets, chunk_size)(x)
 
 
 def _sweep(net: Networks, z, w, values):

@@ -49,7 +49,7 @@ import numpy as np
 import optax
 
 from experiments.envs.cart_pole import CartPole
-from experiments.runner import write_json
+from experiments.runfolder import write_json
 from jaxneat import NEAT, NEATConfig, ConfigError, episode_returns
 
 SOLVED_RETURN = 475.0  # CartPole-v1's reward_threshold in Gymnasium's registry
