@@ -187,6 +187,9 @@ def _run_levels(activations, width, sources, inputs_kind, pool, inputs, levels, 
     """The same pool as ``_levels_scan`` from a while loop over the levels in use only (an unused level
     still costs a skipped step in the scan, which dominates on small batches such as one environment step).
     Reverse mode (not defined for while loops) differentiates ``_levels_scan`` instead."""
+    if levels.z_row.shape[0] == 0:  # a depth capacity of 1: no level past the sources
+        return pool
+
     def body(carry):
         index, pool = carry
         step = jax.tree.map(lambda a: a[index], levels)
