@@ -158,59 +158,52 @@ def _population_dense(nets: Networks) -> _Dense:
     )
 
 
-def _level_step(activations, width, sources, inputs_kind, pool, inputs, index, step):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1))
+def _bounded_loop(body: Callable, capacity: int, count, carry, operands):
+    """``carry = body(index, carry, operands)`` for index in 0 .. count - 1, a traced ``count <= capacity``.
+
+    A while loop: an unused step costs nothing, also under ``jax.vmap`` (where a skipping ``lax.cond`` turns
+    into a select that computes every step). Reverse mode, not defined for while loops, differentiates the
+    same steps as a scan over ``capacity`` that skips those past ``count`` (a custom VJP); forward mode
+    (``jax.jvp``) is not defined. ``body`` must be a function of its arguments only (no traced closure)."""
+    if capacity == 0:
+        return carry
+    step = lambda loop: (loop[0] + 1, body(loop[0], loop[1], operands))  # noqa: E731
+    return jax.lax.while_loop(lambda loop: loop[0] < count, step, (jnp.zeros((), jnp.int32), carry))[1]
+
+
+def _bounded_scan(body: Callable, capacity: int, count, carry, operands):
+    """``_bounded_loop`` as a differentiable scan over ``capacity`` steps."""
+    def step(carry, index):
+        return jax.lax.cond(index < count, lambda c: body(index, c, operands), lambda c: c, carry), None
+
+    return jax.lax.scan(step, carry, jnp.arange(capacity))[0]
+
+
+def _bounded_loop_forward(body, capacity, count, carry, operands):
+    return _bounded_loop(body, capacity, count, carry, operands), (count, carry, operands)
+
+
+def _bounded_loop_backward(body, capacity, residuals, cotangent):
+    count, carry, operands = residuals
+    _, pullback = jax.vjp(lambda c, o: _bounded_scan(body, capacity, count, c, o), carry, operands)
+    return (None, *pullback(cotangent))
+
+
+_bounded_loop.defvjp(_bounded_loop_forward, _bounded_loop_backward)
+
+
+def _level_step(activations, width, sources, inputs_kind, index, pool, operands):
     """Level ``index`` of the pool: its nodes' input-GEMM rows (from the shared inputs ``x_t`` or from the
     per-genome GEMM ``rows``) plus their connections from the pool, activated and written in place."""
+    inputs, levels = operands
+    step = jax.tree.map(lambda a: a[index], levels)
     level_z = step.w_in @ inputs if inputs_kind == "shared" else inputs[step.z_row]
     pre = level_z + jax.ops.segment_sum(step.w[:, None] * pool[step.src], step.tgt, num_segments=width,
                                         indices_are_sorted=True)
     # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
     block = jax.lax.optimization_barrier(_activate(pre, step.act, activations))
     return jax.lax.dynamic_update_slice(pool, block, (sources + width * index, 0))
-
-
-def _levels_scan(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels):
-    """Every level in use, as a scan over the depth capacity skipping the unused ones (differentiable)."""
-    def level(pool, per_level):
-        index, step = per_level
-        pool = jax.lax.cond(index < num_levels,
-                            lambda pool: _level_step(activations, width, sources, inputs_kind, pool, inputs, index,
-                                                     step),
-                            lambda pool: pool, pool)
-        return pool, None
-
-    return jax.lax.scan(level, pool, (jnp.arange(levels.z_row.shape[0]), levels))[0]
-
-
-@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1, 2, 3))
-def _run_levels(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels):
-    """The same pool as ``_levels_scan`` from a while loop over the levels in use only (an unused level
-    still costs a skipped step in the scan, which dominates on small batches such as one environment step).
-    Reverse mode (not defined for while loops) differentiates ``_levels_scan`` instead."""
-    if levels.z_row.shape[0] == 0:  # a depth capacity of 1: no level past the sources
-        return pool
-
-    def body(carry):
-        index, pool = carry
-        step = jax.tree.map(lambda a: a[index], levels)
-        return index + 1, _level_step(activations, width, sources, inputs_kind, pool, inputs, index, step)
-
-    return jax.lax.while_loop(lambda carry: carry[0] < num_levels, body, (jnp.zeros((), jnp.int32), pool))[1]
-
-
-def _run_levels_forward(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels):
-    pool_out = _run_levels(activations, width, sources, inputs_kind, pool, inputs, levels, num_levels)
-    return pool_out, (pool, inputs, levels, num_levels)
-
-
-def _run_levels_backward(activations, width, sources, inputs_kind, residuals, cotangent):
-    pool, inputs, levels, num_levels = residuals
-    _, pullback = jax.vjp(lambda pool, inputs, levels: _levels_scan(activations, width, sources, inputs_kind, pool,
-                                                                    inputs, levels, num_levels), pool, inputs, levels)
-    return (*pullback(cotangent), None)
-
-
-_run_levels.defvjp(_run_levels_forward, _run_levels_backward)
 
 
 def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
@@ -231,8 +224,8 @@ def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
     S = out.shape[1]
     pool = jnp.concatenate([_activate(z_source, dense.source_act, nets.activations),
                             jnp.zeros(((s.depth_capacity - 1) * W + 1, S), out.dtype)])
-    pool = _run_levels(nets.activations, W, s.sources, "rows" if x_t.ndim == 3 else "shared", pool,
-                       rows if x_t.ndim == 3 else x_t, lv, dense.num_levels)
+    level = functools.partial(_level_step, nets.activations, W, s.sources, "rows" if x_t.ndim == 3 else "shared")
+    pool = _bounded_loop(level, s.depth_capacity - 1, dense.num_levels, pool, (rows if x_t.ndim == 3 else x_t, lv))
     out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
                                     num_segments=P * O, indices_are_sorted=True)
     return _activate(out, dense.out_act, nets.activations).reshape(P, O, S)
@@ -289,46 +282,12 @@ def forward_population(nets: Networks, x, chunk_size: int | None = None) -> jax.
     return population_evaluator(nets, chunk_size)(x)
 
 
-def _sweep(net: Networks, z, w, values):
-    """One Jacobi sweep over a genome's connections from non-input nodes: (K, S) values -> (K, S)."""
+def _sweep(index, values, operands):
+    """One Jacobi sweep over a genome's connections from non-input nodes: (K, S) values -> (K, S) (every sweep is
+    the same, whatever its ``index``)."""
+    net, z, w = operands
     total = jax.ops.segment_sum(w[:, None] * values[net.conn_src], net.conn_col, num_segments=z.shape[0])
     return _activate(z + total, net.node_act, net.activations)
-
-
-def _relax_scan(net: Networks, z, w):
-    """The sweeps a genome's depth needs, as a scan over the depth capacity skipping the unused ones:
-    differentiable, but under ``jax.vmap`` the skip becomes a select and every sweep is computed."""
-    def step(values, index):  # the depth-1 values are exact before the first sweep
-        return jax.lax.cond(index + 1 < net.depth, lambda v: _sweep(net, z, w, v), lambda v: v, values), None
-
-    return jax.lax.scan(step, _activate(z, net.node_act, net.activations),
-                        jnp.arange(net.sizes.depth_capacity - 1))[0]
-
-
-@jax.custom_vjp
-def _relax(net: Networks, z, w):
-    """The same values as ``_relax_scan`` from a while loop over the sweeps the depth needs: under
-    ``jax.vmap`` it runs as many sweeps as the deepest genome of the batch, not the depth capacity. Reverse
-    mode (not defined for while loops) differentiates ``_relax_scan`` instead."""
-    def sweep(carry):
-        index, values = carry
-        return index + 1, _sweep(net, z, w, values)
-
-    start = (jnp.zeros((), jnp.int32), _activate(z, net.node_act, net.activations))
-    return jax.lax.while_loop(lambda carry: carry[0] + 1 < net.depth, sweep, start)[1]
-
-
-def _relax_forward(net, z, w):
-    return _relax(net, z, w), (net, z, w)
-
-
-def _relax_backward(residuals, cotangent):
-    net, z, w = residuals
-    _, pullback = jax.vjp(lambda z, w: _relax_scan(net, z, w), z, w)
-    return (None, *pullback(cotangent))  # the network's structure (and its parameters here) get no cotangent
-
-
-_relax.defvjp(_relax_forward, _relax_backward)
 
 
 @jax.jit
@@ -348,7 +307,10 @@ def forward(net: Networks, x) -> jax.Array:
     response, bias = _node_terms(nets)
     z = _input_weights(nets, response, bias)[0] @ x_t[0]  # (K, S)
     w = jnp.where(net.conn_inner, net.conn_weight * response[0, net.conn_col], 0.0)
-    out = _relax(net, z, w)[:net.num_outputs].T
+    # The depth-1 values are exact before the first sweep; a genome of depth d needs d - 1 sweeps.
+    values = _bounded_loop(_sweep, net.sizes.depth_capacity - 1, net.depth - 1,
+                           _activate(z, net.node_act, net.activations), (net, z, w))
+    out = values[:net.num_outputs].T
     return out[0] if single else out
 
 
