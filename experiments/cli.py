@@ -306,10 +306,10 @@ def add_arm_demo(subparsers):
 
 def build_parser():
     parser = argparse.ArgumentParser(prog="python -m experiments", description=__doc__.splitlines()[0])
-    compile_cache.add_argument(parser)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
     for add in (add_run, add_list, add_reach, add_show, add_config_doc, add_arm_demo):
         add(subparsers)
+    compile_cache.add_argument(parser, subparsers.choices.values())
     return parser
 
 

@@ -8,6 +8,7 @@ cache off (as the flag ``--no-compile-cache`` does). A ``JAX_COMPILATION_CACHE_D
 
 from __future__ import annotations
 
+import argparse
 import os
 import pathlib
 import sys
@@ -27,10 +28,13 @@ def cache_dir(environ=os.environ) -> pathlib.Path | None:
     return pathlib.Path(base) / "jaxneat-arm" / "jax"
 
 
-def add_argument(parser) -> None:
-    parser.add_argument("--no-compile-cache", action="store_true",
-                        help=f"do not use JAX's persistent compilation cache (default: on, in {cache_dir()}; "
-                             f"{ENV}=DIR moves it, {ENV}=0 turns it off)")
+def add_argument(parser, subcommands=()) -> None:
+    """The ``--no-compile-cache`` flag, before the subcommand or after it (on each of ``subcommands``)."""
+    text = (f"do not use JAX's persistent compilation cache (default: on, in {cache_dir()}; {ENV}=DIR moves it, "
+            f"{ENV}=0 turns it off)")
+    parser.add_argument("--no-compile-cache", action="store_true", help=text)
+    for subcommand in subcommands:  # SUPPRESS: a subcommand that is not given the flag keeps the main parser's
+        subcommand.add_argument("--no-compile-cache", action="store_true", default=argparse.SUPPRESS, help=text)
 
 
 def configure(args) -> pathlib.Path | None:

@@ -20,6 +20,8 @@ def test_cache_dir_follows_xdg_and_the_override():
 def test_the_flag_turns_it_off_and_the_default_is_on(monkeypatch, tmp_path):
     assert build_parser().parse_args(["--no-compile-cache", "list"]).no_compile_cache
     assert not build_parser().parse_args(["list"]).no_compile_cache
+    assert build_parser().parse_args(["run", "quick", "--no-compile-cache"]).no_compile_cache  # after it too
+    assert not build_parser().parse_args(["run", "quick"]).no_compile_cache
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
     monkeypatch.setenv(compile_cache.ENV, str(tmp_path / "cache"))
     assert compile_cache.configure(argparse.Namespace(no_compile_cache=True)) is None
