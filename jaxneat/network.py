@@ -9,8 +9,9 @@ moves a contiguous row of samples:
    connections come from the inputs, so this is most of the work; only the rows that are needed are
    multiplied: the outputs, the sources and, inside their level's step, the level nodes.
 2. Only nodes that feed another node need a value inside the network: the depth-1 ones ("sources") are
-   activated straight from their GEMM row, the deeper ones ("level nodes") one step per level, each step
-   gathering the values of their non-input sources. The steps run in a while loop over the traced number of
+   activated straight from their GEMM row, the deeper ones ("level nodes", packed level after level) one
+   step per level, each step gathering the values of their non-input sources through a window of fixed
+   size that starts at the level's first node, so that the pool holds each node once. The steps run in a while loop over the traced number of
    levels in use, so a deeper population changes no shape; reverse mode differentiates the same steps as a
    ``lax.scan`` over the depth capacity that skips the unused ones (a custom VJP).
 3. Every output is ``activation(its GEMM row + its connections from non-input nodes)`` in one final step.
@@ -76,31 +77,35 @@ def _input_weights(nets: Networks, response, bias):
     return w_in + bias[:, :, None] * (jnp.arange(nets.num_inputs + 1) == nets.num_inputs)
 
 
-class _Levels(NamedTuple):
-    """Per level (leading axis: depth capacity - 1): its nodes and the connections into them."""
-
-    z_row: jax.Array  # (L, width) flat position (genome * K + position) of the node, 0 for padding
-    act: jax.Array  # (L, width) activation index
-    w_in: jax.Array  # (L, width, I+1) the nodes' input-GEMM rows
-    src: jax.Array  # (L, conn width) pool row of the connection's source (the zero row for padding)
-    tgt: jax.Array  # (L, conn width) entry of the target in its level, ascending (last entry for padding)
-    w: jax.Array  # (L, conn width) response-scaled weight, 0 for padding
+# Block sizes of the loops over list entries: a loop runs as many blocks as the population uses, so the
+# reserved list sizes cost memory but no work.
+NODE_BLOCK = 64
+CONN_BLOCK = 256
 
 
-class _Dense(NamedTuple):
-    """Evaluation arrays of ``forward_population``, built inside the traced function."""
+class _Lists(NamedTuple):
+    """The population-wide lists of ``forward_population``, built inside the traced function from the
+    per-genome index arrays of ``Networks``. Nodes are listed as pool rows: sources first, then the level
+    nodes level after level; connections from non-input nodes into level nodes are listed level after
+    level, those into outputs apart. Each list is padded by one block, so that a block never runs past it."""
 
-    w_in: jax.Array  # (P, K, I+1): every position (for per-genome inputs)
-    w_out: jax.Array  # (P*O, I+1)
-    w_source: jax.Array  # (sources, I+1)
-    source_z_row: jax.Array  # (sources,) genome * K + position
-    source_act: jax.Array
-    levels: _Levels
-    num_levels: jax.Array  # () levels in use
-    final_src: jax.Array
-    final_tgt: jax.Array
-    final_w: jax.Array
+    w_in: jax.Array  # (P, K, I+1): every position's input-GEMM row (for per-genome inputs)
+    w_out: jax.Array  # (P*O, I+1) the outputs' rows
     out_act: jax.Array  # (P*O,)
+    z_row: jax.Array  # (rows,) flat position (genome * K + position) of each pool row's node, 0 for padding
+    act: jax.Array  # (rows,) activation index of each pool row's node
+    w_row: jax.Array  # (rows, I+1) input-GEMM row of each pool row's node
+    num_sources: jax.Array  # () sources in use (pool rows 0 .. num_sources - 1)
+    node_start: jax.Array  # (L + 1,) first pool row of each level, and the end of the last
+    num_levels: jax.Array  # () levels in use
+    src: jax.Array  # (level conns,) pool row of the source (the zero row for padding)
+    tgt: jax.Array  # (level conns,) pool row of the target
+    w: jax.Array  # (level conns,) response-scaled weight, 0 for padding
+    conn_start: jax.Array  # (L + 1,) first connection into each level, and the end of the last
+    final_src: jax.Array  # (final,) pool row of the source of a connection into an output
+    final_tgt: jax.Array  # (final,) genome * O + output
+    final_w: jax.Array
+    num_final: jax.Array  # () connections into outputs
 
 
 def _scatter(size: int, entries, values, fill):
@@ -110,51 +115,53 @@ def _scatter(size: int, entries, values, fill):
     return jnp.full(size, fill, values.dtype).at[entries].set(values, mode="drop")
 
 
-def _population_dense(nets: Networks) -> _Dense:
+def _ends(level, L: int, first: int = 0):
+    """(L + 1,) ``first`` + the entries before each level 0 .. L-1 of a list sorted by level (``level`` -1:
+    not listed), then its end."""
+    counts = jax.ops.segment_sum(jnp.ones(level.size, jnp.int32), jnp.where(level >= 0, level, L).reshape(-1),
+                                 num_segments=L)
+    return first + jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum(counts)])
+
+
+def _population_lists(nets: Networks) -> _Lists:
     P, K = nets.node_mask.shape
     O = nets.num_outputs
     s = nets.sizes
-    L, W, V = s.depth_capacity - 1, s.level_width, s.level_conn_width
+    L = s.depth_capacity - 1
+    rows = s.sources + s.level_nodes + NODE_BLOCK  # pool rows, without the zero row
     response, bias = _node_terms(nets)
     w_in = _input_weights(nets, response, bias)
-    rows = w_in.reshape(P * K, -1)
 
     position = jnp.arange(P * K, dtype=jnp.int32).reshape(P, K)
     pool = nets.node_pool
-    is_source = (pool >= 0) & (pool < s.sources)
-    source_z_row = _scatter(s.sources, jnp.where(is_source, pool, -1), position, 0)
-    source_act = _scatter(s.sources, jnp.where(is_source, pool, -1), nets.node_act, 0)
-    level_entry = jnp.where(pool >= s.sources, pool - s.sources, -1)
-    level_z_row = _scatter(L * W, level_entry, position, 0).reshape(L, W)
-    level_act = _scatter(L * W, level_entry, nets.node_act, 0).reshape(L, W)
-
-    zero_row = s.sources + L * W
+    z_row = _scatter(rows, pool, position, 0)
+    zero_row = rows
     source_row = jnp.take_along_axis(pool, nets.conn_src, 1)
     source_row = jnp.where(source_row >= 0, source_row, zero_row)
     target_row = jnp.take_along_axis(pool, nets.conn_col, 1)
     w = jnp.where(nets.conn_inner, nets.conn_weight * jnp.take_along_axis(response, nets.conn_col, 1), 0.0)
-    entry = nets.conn_level_entry
-    final = nets.conn_final_entry
+    entry, final = nets.conn_level_entry, nets.conn_final_entry
     genome = jnp.arange(P, dtype=jnp.int32)[:, None]
-    return _Dense(
+    conn_level = jnp.where(entry >= 0, jnp.take_along_axis(nets.node_level, nets.conn_col, 1), -1)
+    level_conns = s.level_conns + CONN_BLOCK
+    return _Lists(
         w_in=w_in,
         w_out=w_in[:, :O].reshape(-1, w_in.shape[2]),
-        w_source=rows[source_z_row],
-        source_z_row=source_z_row,
-        source_act=source_act,
-        levels=_Levels(
-            z_row=level_z_row,
-            act=level_act,
-            w_in=rows[level_z_row],
-            src=_scatter(L * V, entry, source_row, zero_row).reshape(L, V),
-            tgt=_scatter(L * V, entry, (target_row - s.sources) % W, W - 1).reshape(L, V),
-            w=_scatter(L * V, entry, w, 0.0).reshape(L, V),
-        ),
-        num_levels=jnp.max(nets.levels),
-        final_src=_scatter(s.final, final, source_row, zero_row),
-        final_tgt=_scatter(s.final, final, genome * O + nets.conn_col, P * O - 1),
-        final_w=_scatter(s.final, final, w, 0.0),
         out_act=nets.node_act[:, :O].reshape(-1),
+        z_row=z_row,
+        act=_scatter(rows, pool, nets.node_act, 0),
+        w_row=w_in.reshape(P * K, -1)[z_row],
+        num_sources=jnp.sum((pool >= 0) & (pool < s.sources), dtype=jnp.int32),
+        node_start=_ends(nets.node_level, L, s.sources),
+        num_levels=jnp.max(nets.levels),
+        src=_scatter(level_conns, entry, source_row, zero_row),
+        tgt=_scatter(level_conns, entry, target_row, zero_row),
+        w=_scatter(level_conns, entry, w, 0.0),
+        conn_start=_ends(conn_level, L),
+        final_src=_scatter(s.final + CONN_BLOCK, final, source_row, zero_row),
+        final_tgt=_scatter(s.final + CONN_BLOCK, final, genome * O + nets.conn_col, P * O),
+        final_w=_scatter(s.final + CONN_BLOCK, final, w, 0.0),
+        num_final=jnp.sum(final >= 0, dtype=jnp.int32),
     )
 
 
@@ -193,42 +200,70 @@ def _bounded_loop_backward(body, capacity, residuals, cotangent):
 _bounded_loop.defvjp(_bounded_loop_forward, _bounded_loop_backward)
 
 
-def _level_step(activations, width, sources, inputs_kind, index, pool, operands):
-    """Level ``index`` of the pool: its nodes' input-GEMM rows (from the shared inputs ``x_t`` or from the
-    per-genome GEMM ``rows``) plus their connections from the pool, activated and written in place."""
-    inputs, levels = operands
-    step = jax.tree.map(lambda a: a[index], levels)
-    level_z = step.w_in @ inputs if inputs_kind == "shared" else inputs[step.z_row]
-    pre = level_z + jax.ops.segment_sum(step.w[:, None] * pool[step.src], step.tgt, num_segments=width,
-                                        indices_are_sorted=True)
+def _blocks(count, block: int):
+    return (count + block - 1) // block
+
+
+def _write_nodes(activations, inputs_kind, index, pool, operands):
+    """Block ``index`` of the nodes in pool rows ``first`` .. ``first + count - 1``: each row (holding the
+    sum over the node's connections from non-input nodes, 0 for a source) plus the node's input-GEMM row,
+    activated in place. Rows of the block past ``count`` are kept."""
+    inputs, lists, first, count = operands
+    row = first + index * NODE_BLOCK
+    rows = lambda a: jax.lax.dynamic_slice_in_dim(a, row, NODE_BLOCK)
+    z = rows(lists.w_row) @ inputs if inputs_kind == "shared" else inputs[rows(lists.z_row)]
+    kept = rows(pool)
+    block = jnp.where((index * NODE_BLOCK + jnp.arange(NODE_BLOCK) < count)[:, None],
+                      _activate(kept + z, rows(lists.act), activations), kept)
     # The barrier keeps the block out of the update's fusion, so the pool is updated in place.
-    block = jax.lax.optimization_barrier(_activate(pre, step.act, activations))
-    return jax.lax.dynamic_update_slice(pool, block, (sources + width * index, 0))
+    return jax.lax.dynamic_update_slice_in_dim(pool, jax.lax.optimization_barrier(block), row, 0)
 
 
-def _population_chunk(nets: Networks, dense: _Dense, x_t) -> jax.Array:
+def _add_connections(index, values, operands):
+    """Block ``index`` of the connections ``first`` .. ``first + count - 1`` of a list: weight x source value
+    added to the target's row of ``values``; entries of the block past ``count`` are dropped."""
+    pool, src, tgt, w, first, count = operands
+    entry = first + index * CONN_BLOCK
+    entries = lambda a: jax.lax.dynamic_slice_in_dim(a, entry, CONN_BLOCK)
+    target = jnp.where(index * CONN_BLOCK + jnp.arange(CONN_BLOCK) < count, entries(tgt), values.shape[0])
+    return values.at[target].add(entries(w)[:, None] * pool[entries(src)], mode="drop")
+
+
+def _level(activations, inputs_kind, index, pool, operands):
+    """Level ``index``: the connections into its nodes, then its nodes."""
+    inputs, lists = operands
+    first, end = lists.conn_start[index], lists.conn_start[index + 1]
+    # The pool is both the values read and the rows written: the connections of a level come from earlier ones.
+    pool = _bounded_loop(lambda i, values, ops: _add_connections(i, values, (values, *ops[1:])),
+                         _blocks(lists.src.size, CONN_BLOCK), _blocks(end - first, CONN_BLOCK), pool,
+                         (None, lists.src, lists.tgt, lists.w, first, end - first))
+    first, end = lists.node_start[index], lists.node_start[index + 1]
+    return _bounded_loop(functools.partial(_write_nodes, activations, inputs_kind), _blocks(lists.act.size, NODE_BLOCK),
+                         _blocks(end - first, NODE_BLOCK), pool, (inputs, lists, first, end - first))
+
+
+def _population_chunk(nets: Networks, lists: _Lists, x_t) -> jax.Array:
     """Outputs (P, O, S) of every genome for one chunk of samples: x_t (I+1, S) shared by every genome (one
-    GEMM per kind of row, computing only the needed rows: slicing one large GEMM result is much slower on
-    the CPU backend), or x_t (P, I+1, S), one input set per genome (one batched GEMM over every position,
-    then gathers)."""
+    GEMM per block of nodes, computing only the needed rows), or x_t (P, I+1, S), one input set per genome
+    (one batched GEMM over every position, then gathers)."""
     P, O = nets.size, nets.num_outputs
     s = nets.sizes
-    W = s.level_width
-    lv = dense.levels
     if x_t.ndim == 2:
-        out, z_source = dense.w_out @ x_t, dense.w_source @ x_t
+        inputs_kind, inputs, out = "shared", x_t, lists.w_out @ x_t
     else:
-        z = jnp.einsum("pki,pis->pks", dense.w_in, x_t)
-        rows = z.reshape(P * nets.node_mask.shape[1], -1)
-        out, z_source = z[:, :O].reshape(-1, z.shape[2]), rows[dense.source_z_row]
-    S = out.shape[1]
-    pool = jnp.concatenate([_activate(z_source, dense.source_act, nets.activations),
-                            jnp.zeros(((s.depth_capacity - 1) * W + 1, S), out.dtype)])
-    level = functools.partial(_level_step, nets.activations, W, s.sources, "rows" if x_t.ndim == 3 else "shared")
-    pool = _bounded_loop(level, s.depth_capacity - 1, dense.num_levels, pool, (rows if x_t.ndim == 3 else x_t, lv))
-    out = out + jax.ops.segment_sum(dense.final_w[:, None] * pool[dense.final_src], dense.final_tgt,
-                                    num_segments=P * O, indices_are_sorted=True)
-    return _activate(out, dense.out_act, nets.activations).reshape(P, O, S)
+        z = jnp.einsum("pki,pis->pks", lists.w_in, x_t)
+        inputs_kind, inputs, out = "rows", z.reshape(P * nets.node_mask.shape[1], -1), z[:, :O].reshape(P * O, -1)
+    pool = jnp.zeros((lists.act.size + 1, out.shape[1]), out.dtype)  # the last row stays zero
+    pool = _bounded_loop(functools.partial(_write_nodes, nets.activations, inputs_kind),
+                         _blocks(s.sources, NODE_BLOCK), _blocks(lists.num_sources, NODE_BLOCK), pool,
+                         (inputs, lists, jnp.zeros((), jnp.int32), lists.num_sources))
+    pool = _bounded_loop(functools.partial(_level, nets.activations, inputs_kind), s.depth_capacity - 1,
+                         lists.num_levels, pool, (inputs, lists))
+    out = _bounded_loop(_add_connections, _blocks(lists.final_src.size, CONN_BLOCK),
+                        _blocks(lists.num_final, CONN_BLOCK), out,
+                        (pool, lists.final_src, lists.final_tgt, lists.final_w, jnp.zeros((), jnp.int32),
+                         lists.num_final))
+    return _activate(out, lists.out_act, nets.activations).reshape(P, O, -1)
 
 
 def _chunks(x, num_inputs: int, chunk_size: int | None, leading: tuple[int, ...] = ()):
@@ -255,14 +290,14 @@ def population_evaluator(nets: Networks, chunk_size: int | None = None) -> Calla
     """``forward_population(nets, ., chunk_size)`` as a function of the inputs alone, with the population's
     evaluation arrays built once: inside a loop over time steps (an environment episode, a simulated reach)
     build it before the loop and call it every step (XLA does not hoist that work out of a while loop)."""
-    dense = _population_dense(nets)
+    lists = _population_lists(nets)
 
     def evaluate(x) -> jax.Array:
         x = jnp.asarray(x, jnp.float32)
         single = x.ndim == 1
         leading = (nets.size,) if x.ndim == 3 else ()
         x_t, _ = _chunks(x[None] if single else x, nets.num_inputs, chunk_size, leading)
-        out = jax.lax.map(lambda chunk: _population_chunk(nets, dense, chunk), x_t)  # (n, P, O, chunk)
+        out = jax.lax.map(lambda chunk: _population_chunk(nets, lists, chunk), x_t)  # (n, P, O, chunk)
         n, P, O, chunk = out.shape
         out = out.transpose(1, 0, 3, 2).reshape(P, n * chunk, O)
         return out[:, 0] if single else out[:, :x.shape[-2]]
@@ -341,13 +376,13 @@ def population_loss(nets: Networks, x, y, loss_fn: Callable, chunk_size: int = 2
         return jnp.moveaxis(leaf, len(leading), 0)
 
     y_chunks = jax.tree.map(split, y)
-    dense = _population_dense(nets)
+    lists = _population_lists(nets)
     per_sample = jax.vmap(loss_fn, in_axes=(1, 0))  # one genome: (O, chunk) outputs, (chunk, ...) targets
     losses_of = jax.vmap(per_sample, in_axes=(0, 0 if per_genome else None))
 
     def body(total, chunk_inputs):
         x_chunk, y_chunk, real = chunk_inputs
-        losses = losses_of(_population_chunk(nets, dense, x_chunk), y_chunk)
+        losses = losses_of(_population_chunk(nets, lists, x_chunk), y_chunk)
         if losses.shape != (nets.size, chunk):
             raise ValueError(f"loss_fn must return a scalar per sample; got shape {losses.shape[2:]}")
         return total + jnp.sum(jnp.where(real, losses, 0.0), axis=1), None

@@ -8,12 +8,11 @@ connections; a node with no such connection gives ``activation(bias)``.
 Once per generation the host reads every genome's topology (NumPy, whole population at once) and computes
 each node's depth (longest path from the inputs; 1 for a node fed only by inputs or by nothing). Nodes that
 feed another node get a row in the device's value pool: the depth-1 ones ("sources") first, then the deeper
-ones ("level nodes") level by level, each level a block of ``level_width`` rows; a level node may sit
-anywhere between its depth and the latest level its consumers allow, and the host spreads them so that the
-levels are about equally full. Every connection from a non-input node gets an entry in its target level's
-list of ``level_conn_width`` entries or in the list of connections into outputs. ``Networks`` stores all of
-this as per-genome (P, ...) index arrays; the device (``jaxneat.network``) scatters them into the
-population-wide lists inside the traced function.
+ones ("level nodes", a node of depth d on level d - 2) level after level. Every connection from a non-input
+node gets an entry in the list of connections into level nodes (level after level) or in the list of
+connections into outputs. ``Networks`` stores all of this as per-genome (P, ...) index arrays; the device
+(``jaxneat.network``) scatters them into the population-wide lists inside the traced function and loops
+over the entries in use, a block at a time.
 
 Shapes are fixed for a run: every array shape and static field depends only on the population size P, the
 capacities N and C, the depth capacity and the activation set, never on the topology. The list sizes are
@@ -57,20 +56,20 @@ MIN_LIST = 256
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[],
-                   meta_fields=["sources", "level_width", "level_conn_width", "final", "depth_capacity"])
+                   meta_fields=["sources", "level_nodes", "level_conns", "final", "depth_capacity"])
 @dataclasses.dataclass(frozen=True)
 class ListSizes:
     """Static sizes of the device's population-wide lists (from the capacities, see ``list_capacities``)."""
 
     sources: int  # depth-1 nodes that feed another node
-    level_width: int  # level nodes per level
-    level_conn_width: int  # connections from non-input nodes into one level's nodes
+    level_nodes: int  # nodes of depth 2 or more that feed another node
+    level_conns: int  # connections from non-input nodes into those nodes
     final: int  # connections from non-input nodes into outputs
     depth_capacity: int  # deepest network: depth_capacity - 1 levels below the sources and outputs
 
     def values(self) -> tuple[int, ...]:
         """The sizes in field order (``dataclasses.astuple`` without its deep copy, which costs more)."""
-        return (self.sources, self.level_width, self.level_conn_width, self.final, self.depth_capacity)
+        return (self.sources, self.level_nodes, self.level_conns, self.final, self.depth_capacity)
 
     def doubled_until(self, needed: "ListSizes") -> "ListSizes":
         """Each size doubled until it holds ``needed``'s."""
@@ -88,22 +87,23 @@ def default_depth_capacity(node_capacity: int, num_fixed_nodes: int) -> int:
 def list_capacities(size: int, node_capacity: int, conn_capacity: int, num_fixed_nodes: int, num_outputs: int,
                     depth_capacity: int) -> ListSizes:
     """The reserved list sizes of a population of ``size`` genomes: per genome, a quarter of its hidden-node
-    capacity H as sources, an eighth as level nodes per level, a half as connections per level (each at
-    least 1), and H / 2 connections into each output (at least 2); every list at least ``MIN_LIST``. Far above what NEAT runs grow to in a few
-    hundred generations; a population that needs more doubles them (module docstring)."""
+    capacity H as sources and as level nodes, H connections into level nodes (each at least 1), and H / 2
+    connections into each output (at least 2); every list at least ``MIN_LIST``. Far above what NEAT runs
+    grow to in a few hundred generations; a population that needs more doubles them (module docstring). The
+    device loops over the entries in use only, so a large reserve costs memory, not time."""
     hidden = max(1, node_capacity - num_fixed_nodes)
     del conn_capacity  # the lists follow the nodes; a genome's connections are bounded by its nodes' pairs
     at_least = lambda n: max(n, MIN_LIST)
-    return ListSizes(at_least(size * max(1, hidden // 4)), at_least(size * max(1, hidden // 8)),
-                     at_least(size * max(1, hidden // 2)), at_least(size * num_outputs * max(2, hidden // 2)),
-                     depth_capacity)
+    per_genome = lambda fraction: at_least(size * max(1, int(hidden * fraction)))
+    return ListSizes(per_genome(1 / 4), per_genome(1 / 4), per_genome(1),
+                     at_least(size * num_outputs * max(2, hidden // 2)), depth_capacity)
 
 
 @functools.partial(
     jax.tree_util.register_dataclass,
     data_fields=["conn_weight", "node_bias", "node_response", "conn_row", "conn_col", "conn_in_gemm",
                  "conn_src", "conn_inner", "node_mask", "node_act", "depth", "levels", "node_pool",
-                 "conn_level_entry", "conn_final_entry"],
+                 "node_level", "conn_level_entry", "conn_final_entry"],
     meta_fields=["num_inputs", "num_fixed_inputs", "num_outputs", "sizes", "activations"],
 )
 @dataclasses.dataclass(frozen=True)
@@ -132,7 +132,8 @@ class Networks:
     depth: jax.Array  # (P,) int32, the genome's depth (nodes on its longest path; 1 without hidden nodes)
     levels: jax.Array  # (P,) int32, levels its level nodes occupy (1 + the last one's level; 0 if none)
     node_pool: jax.Array  # (P, K) int32, value-pool row of a node that feeds another node, else -1
-    conn_level_entry: jax.Array  # (P, C) int32, level * level_conn_width + entry in that level's list, or -1
+    node_level: jax.Array  # (P, K) int32, level of a level node, else -1
+    conn_level_entry: jax.Array  # (P, C) int32, entry in the list of connections into level nodes, or -1
     conn_final_entry: jax.Array  # (P, C) int32, entry in the list of connections into outputs, or -1
     num_inputs: int  # I, the length of x
     num_fixed_inputs: int  # I, plus 1 if the layout has a bias node
@@ -216,24 +217,6 @@ def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.nd
         slot[a_p, a_c] = v_n[order[pos]]
         slots.append(slot)
     return slots[0], slots[1]
-
-
-def _spread_levels(P: int, N: int, depth: np.ndarray, is_level: np.ndarray, src: np.ndarray,
-                   dst: np.ndarray, levels: int) -> np.ndarray:
-    """Level (0 .. levels-1) of every level node (P, N), between its earliest (depth - 2) and its latest
-    (``levels`` - 1 - the longest path to a node feeding no level node), so that the population's level
-    lists, which all get the size of the largest, are about equally long.
-
-    Genome p takes the fraction f_p (spread over [0, 1) by the golden ratio) of the way from earliest to
-    latest + 1, rounded down: along a connection u -> v both bounds grow by at least one, so the level
-    does too.
-    """
-    genome = np.arange(P)[:, None]
-    height = longest_paths(np.zeros((P, N), np.int64), dst, src, dst // N)
-    earliest, latest = depth - 2, levels - 1 - height
-    scale = 64
-    f = (genome * 40503 % 65536) * scale // 65536  # golden-ratio fractions of the scale, exact integers
-    return np.where(is_level, earliest + (latest + 1 - earliest) * f // scale, 0)
 
 
 def resolve_activations(population: Population, fed: np.ndarray,
@@ -339,14 +322,13 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     l_p, l_slot = np.nonzero(is_level)
     into_level = is_level[e_p, e_dst]
     into_output = e_dst < n_src + n_out  # also outputs that are level nodes: they get both
-    v_p, v_c, v_src, v_dst = e_p[into_level], e_c[into_level], e_src[into_level], e_dst[into_level]
+    v_p, v_c, v_dst = e_p[into_level], e_c[into_level], e_dst[into_level]
     f_p, f_c = e_p[into_output], e_c[into_output]
 
+    # A level node of depth d is on level d - 2: its sources are on earlier levels (or sources).
     levels = int(depth[l_p, l_slot].max(initial=1)) - 1
-    level = _spread_levels(P, N, depth, is_level, v_p * N + v_src, v_p * N + v_dst, levels)
-    l_level, v_level = level[l_p, l_slot], level[v_p, v_dst]
-    per_level = lambda lv: int(np.bincount(lv, minlength=1).max(initial=0))
-    needed = ListSizes(len(s_p), per_level(l_level), per_level(v_level), len(f_p), int(depth.max(initial=1)))
+    l_level, v_level = depth[l_p, l_slot] - 2, depth[v_p, v_dst] - 2
+    needed = ListSizes(len(s_p), len(l_p), len(v_p), len(f_p), int(depth.max(initial=1)))
     sizes = reserve.doubled_until(needed)
     if sizes != reserve:
         LOG.warning("compile_networks: the population needs %s, more than the reserved %s: lists grown to %s "
@@ -354,14 +336,17 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     if min_sizes is not None:
         sizes = ListSizes(*map(max, sizes.values(), min_sizes.values()))
 
-    # Value-pool rows of the sources and level nodes; entries of the connections in their lists.
-    W, V = sizes.level_width, sizes.level_conn_width
-    l_entry = rank_in_groups(l_level, key=l_p * N + l_slot)
+    # Value-pool rows of the sources and level nodes (level by level); entries of the connections in their
+    # lists (by target row).
+    first_of_level = lambda lv: np.concatenate([[0], np.cumsum(np.bincount(lv, minlength=max(levels, 1)))])
     node_pool = np.full((P, N), -1, np.int64)
     node_pool[s_p, s_slot] = np.arange(len(s_p))  # np.nonzero is genome-major already
-    node_pool[l_p, l_slot] = sizes.sources + l_level * W + l_entry
+    node_pool[l_p, l_slot] = (sizes.sources + first_of_level(l_level)[l_level]
+                              + rank_in_groups(l_level, key=l_p * N + l_slot))
+    node_level = np.full((P, N), -1, np.int64)
+    node_level[l_p, l_slot] = l_level
     conn_level_entry = np.full((P, C), -1, np.int64)
-    conn_level_entry[v_p, v_c] = v_level * V + rank_in_groups(v_level, key=node_pool[v_p, v_dst])
+    conn_level_entry[v_p, v_c] = first_of_level(v_level)[v_level] + rank_in_groups(v_level, key=node_pool[v_p, v_dst])
     conn_final_entry = np.full((P, C), -1, np.int64)
     conn_final_entry[f_p, f_c] = rank_in_groups(np.zeros_like(f_p), key=f_p * N + out_slot[f_p, f_c])
     genome_levels = np.zeros(P, np.int64)
@@ -383,11 +368,12 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
         depth=depth.max(axis=1, initial=1),
         levels=genome_levels,
         node_pool=node_pool[:, n_src:],
+        node_level=node_level[:, n_src:],
         conn_level_entry=conn_level_entry,
         conn_final_entry=conn_final_entry,
     )
     # Host arrays: the jitted call that takes them transfers them in its C++ dispatch, several times faster
-    # than a jax.device_put of the fifteen arrays here.
+    # than a jax.device_put of the sixteen arrays here.
     as_device = lambda a: np.ascontiguousarray(a, np.int32 if a.dtype.kind in "iu" else a.dtype)
     return Networks(
         **{name: as_device(a) for name, a in arrays.items()},

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxneat import network
 from jaxneat.activations import ACTIVATION_NAMES
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
 from jaxneat.network import (
@@ -325,10 +326,10 @@ def test_lists_double_when_a_population_needs_more_than_reserved(caplog):
     rng = np.random.default_rng(21)
     pop = random_population(rng, 6, 3, 2, True, 24, 160, 17, density=0.6)
     reserve = reserved_sizes(pop)
-    tight = dataclasses.replace(reserve, level_width=1, level_conn_width=2, depth_capacity=3)
-    doubled = tight.doubled_until(dataclasses.replace(reserve, level_width=5, level_conn_width=2,
+    tight = dataclasses.replace(reserve, level_nodes=1, level_conns=2, depth_capacity=3)
+    doubled = tight.doubled_until(dataclasses.replace(reserve, level_nodes=5, level_conns=2,
                                                       depth_capacity=9))
-    assert (doubled.level_width, doubled.level_conn_width, doubled.depth_capacity) == (8, 2, 12)
+    assert (doubled.level_nodes, doubled.level_conns, doubled.depth_capacity) == (8, 2, 12)
     with caplog.at_level("WARNING", logger="jaxneat"):
         nets = compile_networks(pop, depth_capacity=3)
     assert "lists grown" in caplog.text and nets.sizes.depth_capacity > 3
@@ -337,6 +338,20 @@ def test_lists_double_when_a_population_needs_more_than_reserved(caplog):
     expected = reference_population(pop, x)
     np.testing.assert_allclose(forward_population(nets, x), expected, rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(jax.vmap(forward, in_axes=(0, None))(nets, x), expected, rtol=1e-4, atol=1e-4)
+
+
+def test_level_lists_double_when_the_population_needs_more():
+    # 200 dense genomes: more level nodes and connections into them than reserved, several blocks of
+    # sources, of nodes and connections on a level, and of connections into outputs.
+    rng = np.random.default_rng(22)
+    pop = random_population(rng, 200, 3, 2, True, 24, 160, 17, density=0.6)
+    reserve, nets = reserved_sizes(pop), compile_networks(pop)
+    assert nets.sizes.level_nodes > reserve.level_nodes and nets.sizes.level_conns > reserve.level_conns
+    level = np.asarray(nets.node_level)
+    assert np.bincount(level[level >= 0])[0] > network.CONN_BLOCK  # each fed by a non-input node
+    assert np.sum(np.asarray(nets.conn_final_entry) >= 0) > 2 * network.CONN_BLOCK
+    x = rng.normal(size=(5, 3)).astype(np.float32)
+    np.testing.assert_allclose(forward_population(nets, x), reference_population(pop, x), rtol=1e-4, atol=1e-4)
 
 
 def reference_depths(pop, p):
