@@ -136,11 +136,12 @@ def test_feed_forward_controllers_agree_on_neat_networks():
     nets = neat.networks(state)
     assert state.population.hidden_count().max() > 0
     x = jnp.asarray(np.random.default_rng(1).normal(size=(30, 4, 6)), jnp.float32)
-    _, whole = pb.FEED_FORWARD.step(nets, (), x)
-    _, each = pb.FEED_FORWARD_EACH.step(nets, (), x)
+    step = lambda controller, nets, x: controller.step(controller.prepare(nets), (), x)
+    _, whole = step(pb.FEED_FORWARD, nets, x)
+    _, each = step(pb.FEED_FORWARD_EACH, nets, x)
     np.testing.assert_allclose(whole, each, rtol=1e-5, atol=1e-6)  # two float32 evaluation orders
     index = np.array([4, 17])
-    _, part = pb.FEED_FORWARD_EACH.step(bench._take(nets, index), (), x[index])
+    _, part = step(pb.FEED_FORWARD_EACH, bench._take(nets, index), x[index])
     np.testing.assert_allclose(part, each[index], rtol=1e-6, atol=1e-7)
 
 

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from experiments.envs import double_pole
-from jaxneat import forward, forward_population
+from jaxneat import forward, population_evaluator
 
 __all__ = [
     "ACTION_MODES", "Controller", "DAMPING_WINDOW", "Episodes", "FEED_FORWARD", "FEED_FORWARD_EACH",
@@ -49,12 +49,19 @@ GENERALIZATION_STEPS = 1_000  # decisions to balance from each generalisation st
 ACTION_MODES = ("continuous", "bang_bang")
 
 
+def _as_is(nets):
+    return nets
+
+
 class Controller(NamedTuple):
-    """A population's controller: ``init(nets, batch_shape) -> carry``, ``step(nets, carry, x) -> (carry, y)``
-    with x (P, B, I) and y (P, B, O). Module-level functions, so that the pair is a static jit argument."""
+    """A population's controller: ``init(nets, batch_shape) -> carry``, ``step(prepared, carry, x) -> (carry,
+    y)`` with x (P, B, I) and y (P, B, O), where ``prepared = prepare(nets)`` is computed once per episode
+    batch, before the loop (default: ``nets`` as they are). Module-level functions, so that the controller is
+    a static jit argument."""
 
     init: Callable[[Any, tuple[int, ...]], Any]
     step: Callable[[Any, Any, jax.Array], tuple[Any, jax.Array]]
+    prepare: Callable[[Any], Any] = _as_is
 
 
 def _no_memory(nets, batch_shape):
@@ -62,17 +69,18 @@ def _no_memory(nets, batch_shape):
     return ()
 
 
-def _population_step(nets, carry, x):
-    return carry, forward_population(nets, x)
+def _population_step(evaluate, carry, x):
+    return carry, evaluate(x)
 
 
 def _each_genome_step(nets, carry, x):
     return carry, jax.vmap(forward)(nets, x)
 
 
-# Feed-forward networks (no memory): ``forward_population`` on the compiled population as is, or
-# ``vmap(forward)``, which also takes any slice of it (``jax.tree.map(lambda a: a[index], nets)``).
-FEED_FORWARD = Controller(_no_memory, _population_step)
+# Feed-forward networks (no memory): ``forward_population`` on the compiled population as is (its arrays
+# built once, by ``population_evaluator``), or ``vmap(forward)``, which also takes any slice of it
+# (``jax.tree.map(lambda a: a[index], nets)``).
+FEED_FORWARD = Controller(_no_memory, _population_step, population_evaluator)
 FEED_FORWARD_EACH = Controller(_no_memory, _each_genome_step)
 
 
@@ -115,9 +123,11 @@ def run_episodes(params: double_pole.DoublePoleParams, controller: Controller, n
     max_steps = jnp.asarray(max_steps, jnp.int32)
     window = jnp.zeros((*batch, DAMPING_WINDOW if track_damping else 0), starts.dtype)
 
+    prepared = controller.prepare(nets)  # outside the loop: XLA does not hoist it
+
     def decide(carry):  # the state as a tuple of 6 (P, B) arrays, elementwise physics
         t, q, alive, steps, memory, window = carry
-        memory, outputs = controller.step(nets, memory, double_pole.network_inputs(q, velocities))
+        memory, outputs = controller.step(prepared, memory, double_pole.network_inputs(q, velocities))
         active = alive & (t < max_steps)
         q_next = double_pole.decision_components(params, q, _actions(outputs, action_mode).astype(starts.dtype))
         balanced = active & ~double_pole.out_of_bounds(params, q_next)
