@@ -8,6 +8,7 @@ import pytest
 import jaxneat
 from jaxneat import NEAT, NEATConfig, evaluate_genome, forward, genome_network
 from jaxneat.activations import ACTIVATION_NAMES
+from jaxneat.network import node_depths
 
 from test_network import CASES, random_population, reference_forward
 
@@ -64,3 +65,17 @@ def test_bad_arguments_get_clear_errors():
     np.testing.assert_array_equal(genome_network(tanh).activations, [ACTIVATION_NAMES.index("tanh")])
     with pytest.raises(ValueError, match="uses activation 'tanh', which is not in activations"):
         genome_network(tanh, activations=["relu"])
+
+
+def test_a_genome_whose_longest_path_passes_through_outputs_compiles_without_growing(caplog):
+    # Dense genomes with 4 outputs that feed each other: depths up to 7 with at most 3 hidden nodes.
+    rng = np.random.default_rng(5)
+    pop = random_population(rng, 40, 2, 4, True, 12, 64, 3, density=0.9)
+    depth = node_depths(pop).max(axis=1)
+    assert np.any(depth > pop.hidden_count() + 2)
+    x = rng.normal(size=(3, 2)).astype(np.float32)
+    with caplog.at_level("WARNING", logger="jaxneat"):
+        for p in np.flatnonzero(depth > pop.hidden_count() + 2)[:5]:
+            expected = np.array([reference_forward(pop, p, sample) for sample in x])
+            np.testing.assert_allclose(forward(genome_network(pop.genome(p)), x), expected, rtol=1e-4, atol=1e-4)
+    assert "grown" not in caplog.text
