@@ -1,15 +1,17 @@
-"""Speciation of the working Angle-Activation controller's closed-loop training, over seeds.
+"""Settings of the working Angle-Activation controller's closed-loop training, over seeds: speciation, the
+reach set, the population size.
 
 The working controller's genomes carry ~170 connections with small weights (initial stdev 0.1), so two of
 them differ by a compatibility distance of about 0.1 (c3 x the mean weight difference; excess and disjoint
 genes are divided by the ~170 genes). The dynamic threshold (target 8 species) steps by 0.3 and stops at a
 floor of 0.3 (the values of Stanley's reference code), so it never gets below the distances and the whole
 population stays one species: NEAT's protection of new structure is off. This study trains the controller
-with each variant of the threshold schedule on every seed (the `quick` config, or any config given) and
-prints, per variant, held % and median error of the working pair on the held-out targets, with the mean
-and 95 % interval over seeds, and the species count of the last generations.
+with each variant (the threshold schedule, the paper's larger closed-loop reach set, a larger population) on
+every seed (the `quick` config, or any config given) and prints, per variant, held % and median error of the
+working pair on the held-out targets, with the mean and 95 % interval over seeds, and the species count of
+the last generations.
 
-    python -m experiments.studies.aa_species --seeds 10 11 12 [--config quick] [--out runs/aa_species]
+    python -m experiments.studies.aa_training --seeds 10 11 12 [--variants 0 1] [--config quick] [--out DIR]
 
 Every run is `python -m experiments run CONFIG --seed S --set ...` in a fresh process, in its own folder
 under `--out` (an existing complete run is read, not rerun).
@@ -34,6 +36,8 @@ VARIANTS = {
     "floor 0.3 (before)": {f"{AA}.compatibility_threshold_min": 0.3, f"{AA}.compatibility_threshold_step": 0.3},
     "floor 0.02, step 0.02": {f"{AA}.compatibility_threshold_min": 0.02,
                               f"{AA}.compatibility_threshold_step": 0.02, f"{AA}.compatibility_threshold": 0.3},
+    "8 + 16 reaches": {"datasets.closed_loop_reaches.n_long": 8, "datasets.closed_loop_reaches.n_short": 16},
+    "population 150": {f"{AA}.pop_size": 150},
 }
 PAIRS = ("neat_pa+neat_aa_working", "dls+neat_aa_working")
 
@@ -58,11 +62,14 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[10, 11, 12])
     parser.add_argument("--config", default="quick")
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/aa_species"))
+    parser.add_argument("--variants", type=int, nargs="+", default=list(range(len(VARIANTS))),
+                        help=f"indices into {list(VARIANTS)}")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/aa_training"))
     args = parser.parse_args(argv)
 
     rows = []
-    for v, (name, overrides) in enumerate(VARIANTS.items()):
+    chosen = [(v, name, overrides) for v, (name, overrides) in enumerate(VARIANTS.items()) if v in args.variants]
+    for v, name, overrides in chosen:
         for seed in args.seeds:
             folder = args.out / f"variant{v}_seed{seed}"
             metrics = run_one(args.config, seed, overrides, folder)
@@ -75,7 +82,7 @@ def main(argv=None) -> None:
     for name, seed, reach, species in rows:
         cells = "".join(f"{100 * r['success_rate']:>19.1f} / {1e3 * r['median_error_m']:>5.2f}" for r in reach.values())
         print(f"{name:<24}{seed:>5}{cells}{species:>9.1f}")
-    for name in VARIANTS:
+    for _, name, _ in chosen:
         mine = [r for r in rows if r[0] == name]
         cells = ""
         for pair in PAIRS:
