@@ -42,7 +42,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxneat.activations import ACTIVATION_FUNCTIONS, ACTIVATION_NAMES, activation_index
-from jaxneat.arrays import rank_in_groups
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population, next_pow2
 from jaxneat.graph import longest_paths
 
@@ -326,8 +325,7 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     f_p, f_c = e_p[into_output], e_c[into_output]
 
     # A level node of depth d is on level d - 2: its sources are on earlier levels (or sources).
-    levels = int(depth[l_p, l_slot].max(initial=1)) - 1
-    l_level, v_level = depth[l_p, l_slot] - 2, depth[v_p, v_dst] - 2
+    l_level = depth[l_p, l_slot] - 2
     needed = ListSizes(len(s_p), len(l_p), len(v_p), len(f_p), int(depth.max(initial=1)))
     sizes = reserve.doubled_until(needed)
     if sizes != reserve:
@@ -336,19 +334,19 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     if min_sizes is not None:
         sizes = ListSizes(*map(max, sizes.values(), min_sizes.values()))
 
-    # Value-pool rows of the sources and level nodes (level by level); entries of the connections in their
-    # lists (by target row).
-    first_of_level = lambda lv: np.concatenate([[0], np.cumsum(np.bincount(lv, minlength=max(levels, 1)))])
+    # Value-pool rows: the sources, then the level nodes sorted by level (np.nonzero is genome-major, and the
+    # sorts are stable). List entries: the connections into level nodes sorted by their target's row (so by
+    # level too), those into outputs by target.
+    in_order = lambda keys, *index: tuple(i[np.argsort(keys, kind="stable")] for i in index)
     node_pool = np.full((P, N), -1, np.int64)
-    node_pool[s_p, s_slot] = np.arange(len(s_p))  # np.nonzero is genome-major already
-    node_pool[l_p, l_slot] = (sizes.sources + first_of_level(l_level)[l_level]
-                              + rank_in_groups(l_level, key=l_p * N + l_slot))
+    node_pool[s_p, s_slot] = np.arange(len(s_p))
+    node_pool[in_order(l_level, l_p, l_slot)] = sizes.sources + np.arange(len(l_p))
     node_level = np.full((P, N), -1, np.int64)
     node_level[l_p, l_slot] = l_level
     conn_level_entry = np.full((P, C), -1, np.int64)
-    conn_level_entry[v_p, v_c] = first_of_level(v_level)[v_level] + rank_in_groups(v_level, key=node_pool[v_p, v_dst])
+    conn_level_entry[in_order(node_pool[v_p, v_dst], v_p, v_c)] = np.arange(len(v_p))
     conn_final_entry = np.full((P, C), -1, np.int64)
-    conn_final_entry[f_p, f_c] = rank_in_groups(np.zeros_like(f_p), key=f_p * N + out_slot[f_p, f_c])
+    conn_final_entry[in_order(f_p * N + out_slot[f_p, f_c], f_p, f_c)] = np.arange(len(f_p))
     genome_levels = np.zeros(P, np.int64)
     np.maximum.at(genome_levels, l_p, l_level + 1)
 
