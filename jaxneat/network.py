@@ -7,18 +7,20 @@ moves a contiguous row of samples:
 1. The input GEMM: every connection fed by an input or the bias node, plus the node biases, is a row of
    ``W_in (P*K, I+1)`` (K = node capacity minus the inputs) times ``[x; 1] (I+1, S)``. In NEAT networks most
    connections come from the inputs, so this is most of the work; only the rows that are needed are
-   multiplied: the outputs, the sources and, inside their level's step, the level nodes.
-2. Only nodes that feed another node need a value inside the network: the depth-1 ones ("sources") are
-   activated straight from their GEMM row, the deeper ones ("level nodes", packed level after level) one
-   step per level, each step gathering the values of their non-input sources through a window of fixed
-   size that starts at the level's first node, so that the pool holds each node once. The steps run in a while loop over the traced number of
-   levels in use, so a deeper population changes no shape; reverse mode differentiates the same steps as a
-   ``lax.scan`` over the depth capacity that skips the unused ones (a custom VJP).
+   multiplied: the outputs, the sources and, block by block inside their level, the level nodes.
+2. Only nodes that feed another node need a value inside the network, one row each of the value pool: the
+   depth-1 ones ("sources") are activated straight from their GEMM row, the deeper ones ("level nodes",
+   packed level after level) one level at a time: first every connection into the level's nodes adds
+   weight x source value to its target's row, then the level's rows are activated with their GEMM rows.
+   The levels run in a while loop over the traced number of levels in use, so a deeper population changes
+   no shape; reverse mode differentiates the same steps as a ``lax.scan`` over the depth capacity that
+   skips the unused ones (a custom VJP).
 3. Every output is ``activation(its GEMM row + its connections from non-input nodes)`` in one final step.
 
-The population-wide lists (sources, each level's nodes and connections, the connections into outputs) are
+The population-wide lists (the pool rows' nodes, the connections into level nodes, those into outputs) are
 scattered from the per-genome index arrays of ``Networks`` inside the traced function, with the static sizes
-of ``Networks.sizes``; padding follows the population's totals rather than its widest genome.
+of ``Networks.sizes``. Every list is walked a block at a time (``NODE_BLOCK`` nodes, ``CONN_BLOCK``
+connections) up to its entries in use, so its reserved size costs memory but no work.
 ``forward`` (one genome, e.g. under ``jax.vmap``) evaluates instead every connection from a non-input node
 once per depth step (Jacobi sweeps over the genome's own slots, as many as the depth capacity needs):
 simpler, it reads none of the list fields, and it is what the tests compare the lists against.
