@@ -124,7 +124,7 @@ class NEATBatch:
         shard = nets.nets.size // len(self.devices)
         N, C = nets.nets.node_bias.shape[1], nets.nets.conn_weight.shape[1]
         n_fixed = nets.nets.num_fixed_inputs + nets.nets.num_outputs
-        depth = self.depth_capacity or default_depth_capacity(N, n_fixed)
+        depth = self.depth_capacity or default_depth_capacity(N, nets.nets.num_fixed_inputs)
         return nets.nets.sizes != list_capacities(shard, N, C, n_fixed, nets.nets.num_outputs, depth)
 
     def _assemble(self, shards: list[Networks]) -> Networks:

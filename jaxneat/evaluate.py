@@ -34,14 +34,11 @@ def genome_network(genome: Genome, activations: Sequence[int | str] | None = Non
     if not isinstance(genome, Genome):
         raise TypeError(f"genome: expected a jaxneat.Genome, got {type(genome).__name__} (compiled Networks "
                         "go to forward / forward_population directly)")
-    computed = np.isin(genome.node_kind, (NODE_HIDDEN, NODE_OUTPUT))
     if activations is None:
+        computed = np.isin(genome.node_kind, (NODE_HIDDEN, NODE_OUTPUT))
         activations = np.unique(genome.node_activation[computed]).tolist()
-    population = Population.from_genomes([genome])
-    if recurrent:
-        nets = compile_recurrent(population, activations=activations)
-    else:  # no deeper than all its computed nodes on one path (which may pass through several outputs)
-        nets = compile_networks(population, activations=activations, depth_capacity=max(1, int(computed.sum())))
+    compile_population = compile_recurrent if recurrent else compile_networks
+    nets = compile_population(Population.from_genomes([genome]), activations=activations)
     return jax.tree.map(lambda leaf: leaf[0], nets)
 
 

@@ -76,11 +76,12 @@ class ListSizes:
         return ListSizes(*(grow(a, b) for a, b in zip(self.values(), needed.values())))
 
 
-def default_depth_capacity(node_capacity: int, num_fixed_nodes: int) -> int:
-    """The deepest network the node capacity allows (every hidden node on one path, then an output), so the
-    depth never outgrows it. ``forward`` runs this many sweeps minus one; ``forward_population`` skips the
-    levels a population does not use, so there a large depth capacity costs only memory."""
-    return max(1, node_capacity - num_fixed_nodes + 1)
+def default_depth_capacity(node_capacity: int, num_input_nodes: int) -> int:
+    """The deepest network the node capacity allows (every hidden and output node on one path: outputs may
+    feed other nodes), so the depth never outgrows it; ``num_input_nodes`` counts the inputs and the bias
+    node. ``forward`` and ``forward_population`` loop only over the depth in use, so a large depth capacity
+    costs memory and the length of the reverse-mode scan, not forward time."""
+    return max(1, node_capacity - num_input_nodes)
 
 
 def list_capacities(size: int, node_capacity: int, conn_capacity: int, num_fixed_nodes: int, num_outputs: int,
@@ -274,7 +275,7 @@ def reserved_sizes(population: Population, depth_capacity: int | None = None,
     n_in, n_bias, n_out = fixed_layout(population) if layout is None else layout
     n_fixed = n_in + n_bias + n_out
     N = population.node_capacity
-    depth_capacity = default_depth_capacity(N, n_fixed) if depth_capacity is None else int(depth_capacity)
+    depth_capacity = default_depth_capacity(N, n_in + n_bias) if depth_capacity is None else int(depth_capacity)
     if depth_capacity < 1:
         raise ValueError(f"depth_capacity must be >= 1, got {depth_capacity}")
     return list_capacities(population.size, N, population.conn_capacity, n_fixed, n_out, depth_capacity)
