@@ -118,6 +118,10 @@ class NEATConfig:
     max_stagnation: int = 15
     species_elitism: int = 2  # the best species are never removed for stagnation
     species_fitness_func: str = "max"
+    # > 0: when the population's best fitness has not beaten its record for this many generations, only the
+    # two best species reproduce, from their champions alone, half the population each (Stanley's reference
+    # code, "delta coding", there after 20 generations); 0: off
+    population_stagnation: int = 0
 
     # Reproduction.
     elitism: int = 1  # best members of a species copied unchanged ...
@@ -225,6 +229,7 @@ _NON_NEGATIVE = (
     "compatibility_normalize_min_genes", "target_num_species", "compatibility_threshold_step",
     "species_elitism", "elitism", "elitism_min_species_size", "initial_node_capacity",
     "initial_conn_capacity", "max_node_capacity", "max_conn_capacity", "depth_capacity", "refine_every",
+    "population_stagnation",
 )
 _CHOICES = {
     "initial_connection": ("full",),

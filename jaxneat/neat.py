@@ -159,7 +159,23 @@ class NEAT:
             species = dataclasses.replace(species, representatives=pop.take(champions))
         shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
         sizes = np.bincount(member, minlength=species.count)
-        if stagnant.all():
+        score = fitness.score
+        champion = int(np.argmax(score))
+        since = stagnation.generations_since_record(
+            float(score[champion]) if fitness.finite.any() else None,
+            None if state.best_genome is None else state.best_genome.fitness,
+            state.history[-1].get("generations_since_record", 0) if state.history else 0)
+        refocused = 0 < c.population_stagnation <= since
+        if refocused:
+            since = 0
+            offspring = stagnation.refocused_offspring(fitness.value, member, species.count, c.pop_size)
+            species = dataclasses.replace(species, last_improved=np.where(offspring > 0, generation,
+                                                                          species.last_improved))
+            # children of the two champions only: no mating with other species
+            next_pop, record = reproduce(pop, fitness, member, offspring, c.replace(interspecies_mating_rate=0.0),
+                                         rng, state.innovation, counts, max_parents=np.ones(species.count, np.int64))
+            surviving = species.take(np.flatnonzero(offspring > 0))
+        elif stagnant.all():
             if not c.reset_on_extinction:
                 raise CompleteExtinctionError(
                     f"generation {generation}: every species stagnated for max_stagnation = "
@@ -179,8 +195,6 @@ class NEAT:
             step = c.compatibility_threshold_step * np.sign(next_species.count - c.target_num_species)
             threshold = max(c.compatibility_threshold_min, threshold + step)
 
-        score = fitness.score
-        champion = int(np.argmax(score))
         hidden, enabled = pop.hidden_count(), pop.enabled_count()
         best = state.best_genome
         if fitness.finite[champion] and (best is None or fitness.value[champion] > best.fitness):
@@ -192,6 +206,8 @@ class NEAT:
             "nonfinite_fitness": int(np.sum(~fitness.finite)),
             "num_species": int(species.count),
             "stagnant_species": int(stagnant.sum()),
+            "generations_since_record": since,
+            "refocused": int(refocused),
             "mean_hidden_nodes": float(hidden.mean()),
             "mean_enabled_connections": float(enabled.mean()),
             "best_hidden_nodes": int(hidden[champion]),

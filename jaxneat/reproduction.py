@@ -82,14 +82,17 @@ def same_genes(pop: Population, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: np.ndarray,
               config: NEATConfig, rng: np.random.Generator, record: InnovationRecord,
-              counts: dict) -> tuple[Population, InnovationRecord]:
-    """The next generation: ``offspring[s]`` children of each species s, grouped by species (elites first)."""
+              counts: dict, max_parents: np.ndarray | None = None) -> tuple[Population, InnovationRecord]:
+    """The next generation: ``offspring[s]`` children of each species s, grouped by species (elites first).
+    ``max_parents`` (k,): at most this many of a species' best members are parents (1: its champion alone)."""
     k = len(offspring)
     score = fitness.score
     order = np.lexsort((-score, member))  # by species, best first (ties by genome index)
     sizes = np.bincount(member, minlength=k)
     starts = np.cumsum(sizes) - sizes
     survivors = np.minimum(sizes, np.maximum(2, np.ceil(config.survival_threshold * sizes))).astype(np.int64)
+    if max_parents is not None:
+        survivors = np.minimum(survivors, max_parents)
     elites = np.where(sizes >= config.elitism_min_species_size,
                       np.minimum(np.minimum(config.elitism, sizes), offspring), 0)
     children = offspring - elites

@@ -218,3 +218,34 @@ def test_xor_solved_within_a_small_budget(seed):
             return
         state, _ = neat.tell(state, (4 - np.abs(out - XOR_Y).sum(axis=1)) ** 2)
     pytest.fail(f"seed {seed}: XOR not solved in 150 generations")
+
+
+def test_a_stagnant_population_is_refocused_on_two_champions():
+    """population_stagnation = 3: a fitness that never beats generation 0's best refocuses the population at
+    generations 3, 6 and 9; each child of a refocused generation carries every gene of one of the two best
+    species' champions (mutations only add genes). Off by default."""
+    neat = NEAT(config(population_stagnation=3))
+    state, refocused = neat.init(1), []
+    for generation in range(10):
+        fitness = host_fitness(state) * (1.0 if generation == 0 else 0.1)
+        pop, member = state.population, state.member_species
+        state, info = neat.tell(state, fitness)
+        assert info["generations_since_record"] == generation % 3
+        assert info["refocused"] == int(generation > 0 and generation % 3 == 0)
+        if info["refocused"]:
+            refocused.append(generation)
+            best = np.full(member.max() + 1, -np.inf)
+            np.maximum.at(best, member, fitness)
+            top = np.argsort(-best, kind="stable")[:2]
+            champions = [int(np.flatnonzero(member == s)[np.argmax(fitness[member == s])]) for s in top]
+            genes = [set(pop.conn_innovation[g][pop.conn_valid[g]].tolist()) for g in champions]
+            nxt = state.population
+            for child in range(nxt.size):
+                own = set(nxt.conn_innovation[child][nxt.conn_valid[child]].tolist())
+                assert any(g <= own for g in genes)
+    assert refocused == [3, 6, 9]
+    plain = NEAT(config())
+    state = plain.init(1)
+    for generation in range(8):
+        state, info = plain.tell(state, host_fitness(state) * (1.0 if generation == 0 else 0.1))
+        assert info["refocused"] == 0 and info["generations_since_record"] == generation

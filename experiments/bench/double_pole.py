@@ -33,6 +33,7 @@ import jax
 import numpy as np
 
 import jaxneat
+from experiments.bench.xor import parse_overrides
 from experiments.envs import double_pole, pole_balancing as pb
 from jaxneat import NEAT, NEATConfig
 from jaxneat.genome_io import write_atomically
@@ -201,6 +202,8 @@ def main(argv=None) -> None:
     parser.add_argument("--json", type=Path, default=None, help="write runs and summary to this file")
     parser.add_argument("--action", default="continuous", help=f"output-to-force mapping: {', '.join(pb.ACTION_MODES)}")
     parser.add_argument("--pop", type=int, default=None, help="population size (default: the task's)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="jaxneat config overrides (ablations), e.g. --set compatibility_threshold=3.0")
     args = parser.parse_args(argv)
     if args.velocities not in ("yes", "no"):
         _fail(f"--velocities must be yes or no, got {args.velocities!r}")
@@ -216,8 +219,10 @@ def main(argv=None) -> None:
         task = markov_task(action_mode=args.action)
     else:
         task = non_markov_task(action_mode=args.action)
-    overrides = {} if args.pop is None else {"pop_size": args.pop}
     try:
+        overrides = parse_overrides(args.set)
+        if args.pop is not None:
+            overrides["pop_size"] = args.pop
         config = NEATConfig.preset("paper", num_inputs=task.num_inputs, num_outputs=1,
                                    **{**task.neat_overrides, **overrides})
     except jaxneat.ConfigError as error:
@@ -228,7 +233,8 @@ def main(argv=None) -> None:
                        f"at most {args.generations} generations", task.velocities, runs, summary))
     if args.json is not None:
         payload = {"task": {"velocities": task.velocities, "action_mode": task.action_mode,
-                            "generations": args.generations, "first_seed": args.seed, "pop_size": config.pop_size},
+                            "generations": args.generations, "first_seed": args.seed, "pop_size": config.pop_size,
+                            "overrides": overrides},
                    "runs": runs, "summary": summary}
         write_atomically(args.json, (json.dumps(payload, indent=1) + "\n").encode())
         print(f"wrote {args.json}")
