@@ -1,9 +1,9 @@
 """Double pole balancing, the NEAT paper's benchmark (Stanley & Miikkulainen 2002, section 5), with jaxneat.
 
 - ``--velocities yes`` (Markovian): six inputs (x, x_dot, theta1, theta1_dot, theta2, theta2_dot, scaled as in
-  the NEAT reference code), population 150, ``paper`` preset; fitness = decisions balanced from the standard
-  start (long pole at 0.07 rad); solved when a genome balances 100,000 decisions. The NEAT paper: 3,600
-  evaluations on average.
+  the NEAT reference code), population 150, ``paper`` preset with weight steps of up to +-0.5; fitness =
+  decisions balanced from the standard start (long pole at 0.07 rad); solved when a genome balances 100,000
+  decisions. The NEAT paper: 3,600 evaluations on average.
 - ``--velocities no`` (non-Markovian): three inputs (x, theta1, theta2), population 1,000, c3 = 3.0 and
   delta_t = 4.0 (NEAT paper), recurrent networks; fitness = the damping fitness of Gruau et al. (1996) over
   1,000 decisions. Each generation the best genome not tested before must balance 100,000 decisions and then
@@ -56,8 +56,17 @@ class Task:
         return 6 if self.velocities else 3
 
 
+# The size of a weight perturbation, which the NEAT paper does not give: the preset's uniform steps of up to
+# +-3.5 (tuned on XOR) make nearly every child of a balancing controller a new random one; steps of up to
+# +-0.5 halved the evaluations on the tuning seeds 200-209 (docs/double_pole.md, "The weight step").
+POLE_WEIGHT_MUTATE_POWER = 0.5
+
+
 def markov_task(**kwargs) -> Task:
-    return Task(True, pb.FEED_FORWARD, pb.FEED_FORWARD_EACH, {}, **kwargs)
+    """With velocities. NEAT paper, section 5: population 150, the ``paper`` preset; weight steps of up to
+    +-POLE_WEIGHT_MUTATE_POWER."""
+    return Task(True, pb.FEED_FORWARD, pb.FEED_FORWARD_EACH, {"weight_mutate_power": POLE_WEIGHT_MUTATE_POWER},
+                **kwargs)
 
 
 def non_markov_task(controller: pb.Controller | None = None, single_controller: pb.Controller | None = None,
