@@ -5,11 +5,11 @@
   decisions balanced from the standard start (long pole at 0.07 rad); solved when a genome balances 100,000
   decisions. The NEAT paper: 3,600 evaluations on average.
 - ``--velocities no`` (non-Markovian): three inputs (x, theta1, theta2), population 1,000, c3 = 3.0 and
-  delta_t = 4.0 (NEAT paper), recurrent networks; fitness = the damping fitness of Gruau et al. (1996) over
-  1,000 decisions. Each generation the best genome not tested before must balance 100,000 decisions and then
-  1,000 decisions from at least 200 of the 625 generalisation start states. The NEAT paper: 33,184
-  evaluations, generalisation 286 on average. The networks are jaxneat's recurrent networks with state
-  (``jaxneat.recurrent_state`` / ``recurrent_step``).
+  delta_t = 4.0 (NEAT paper), weight steps of up to +-0.5, recurrent networks; fitness = the damping fitness
+  of Gruau et al. (1996) over 1,000 decisions. Each generation the best genome not tested before must
+  balance 100,000 decisions and then 1,000 decisions from at least 200 of the 625 generalisation start
+  states. The NEAT paper: 33,184 evaluations, generalisation 286 on average. The networks are jaxneat's
+  recurrent networks with state (``jaxneat.recurrent_state`` / ``recurrent_step``).
 
 Evaluations are counted as the NEAT reference code does: population x (generations before the solving one)
 + the winner's position in the solving generation (1-based). A run that does not solve within
@@ -58,7 +58,8 @@ class Task:
 
 # The size of a weight perturbation, which the NEAT paper does not give: the preset's uniform steps of up to
 # +-3.5 (tuned on XOR) make nearly every child of a balancing controller a new random one; steps of up to
-# +-0.5 halved the evaluations on the tuning seeds 200-209 (docs/double_pole.md, "The weight step").
+# +-0.5 halved the evaluations on the tuning seeds 200-219 of the task with velocities, and serve both tasks
+# (docs/double_pole.md, "The weight step").
 POLE_WEIGHT_MUTATE_POWER = 0.5
 
 
@@ -72,9 +73,11 @@ def markov_task(**kwargs) -> Task:
 def non_markov_task(controller: pb.Controller | None = None, single_controller: pb.Controller | None = None,
                     feed_forward: bool = False, **kwargs) -> Task:
     """Without velocities. NEAT paper, section 5: population 1,000, add-link probability 0.3 (its setting for
-    the larger population), c3 = 3.0, delta_t = 4.0; recurrent networks (default controllers: ``RECURRENT``)."""
+    the larger population), c3 = 3.0, delta_t = 4.0; recurrent networks (default controllers: ``RECURRENT``);
+    weight steps of up to +-POLE_WEIGHT_MUTATE_POWER."""
     overrides = dict(pop_size=1000, conn_add_prob=0.3, compatibility_weight_coefficient=3.0,
-                     compatibility_threshold=4.0, feed_forward=feed_forward)
+                     compatibility_threshold=4.0, feed_forward=feed_forward,
+                     weight_mutate_power=POLE_WEIGHT_MUTATE_POWER)
     return Task(False, controller or RECURRENT, single_controller or RECURRENT, overrides, **kwargs)
 
 
