@@ -157,8 +157,6 @@ class NEAT:
         if c.species_representative == "champion":
             champions = species_champions(fitness.score, member, species.count)
             species = dataclasses.replace(species, representatives=pop.take(champions))
-        shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
-        sizes = np.bincount(member, minlength=species.count)
         score = fitness.score
         champion = int(np.argmax(score))
         since = stagnation.generations_since_record(
@@ -171,24 +169,26 @@ class NEAT:
             offspring = stagnation.refocused_offspring(fitness.value, member, species.count, c.pop_size)
             species = dataclasses.replace(species, last_improved=np.where(offspring > 0, generation,
                                                                           species.last_improved))
-            # children of the two champions only: no mating with other species
-            next_pop, record = reproduce(pop, fitness, member, offspring, c.replace(interspecies_mating_rate=0.0),
-                                         rng, state.innovation, counts, max_parents=np.ones(species.count, np.int64))
+        elif not stagnant.all():
+            shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
+            sizes = np.bincount(member, minlength=species.count)
+            offspring = allocate_offspring(shares, sizes, ~stagnant, c.pop_size)
+        elif not c.reset_on_extinction:
+            raise CompleteExtinctionError(
+                f"generation {generation}: every species stagnated for max_stagnation = "
+                f"{c.max_stagnation} generations (species_elitism = 0, reset_on_extinction = false)")
+        if refocused or not stagnant.all():
+            # a refocused generation: children of the two champions alone, no mating with other species
+            mating, parents = (c.replace(interspecies_mating_rate=0.0), 1) if refocused else (c, None)
+            next_pop, record = reproduce(pop, fitness, member, offspring, mating, rng, state.innovation, counts,
+                                         max_parents=parents)
             surviving = species.take(np.flatnonzero(offspring > 0))
-        elif stagnant.all():
-            if not c.reset_on_extinction:
-                raise CompleteExtinctionError(
-                    f"generation {generation}: every species stagnated for max_stagnation = "
-                    f"{c.max_stagnation} generations (species_elitism = 0, reset_on_extinction = false)")
+        else:
             next_pop, record = self._minimal_genomes(rng, c.pop_size), state.innovation
             next_pop = next_pop.with_capacity(max(next_pop.node_capacity, pop.node_capacity),
                                               max(next_pop.conn_capacity, pop.conn_capacity))
             surviving = SpeciesSet.empty(next_pop)
             counts["extinctions"] = 1
-        else:
-            offspring = allocate_offspring(shares, sizes, ~stagnant, c.pop_size)
-            next_pop, record = reproduce(pop, fitness, member, offspring, c, rng, state.innovation, counts)
-            surviving = species.take(np.flatnonzero(offspring > 0))
         threshold = state.compatibility_threshold
         next_member, next_species = speciate(next_pop, surviving, threshold, c, rng, generation + 1)
         if c.target_num_species:

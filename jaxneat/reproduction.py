@@ -82,9 +82,9 @@ def same_genes(pop: Population, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def reproduce(pop: Population, fitness: Fitness, member: np.ndarray, offspring: np.ndarray,
               config: NEATConfig, rng: np.random.Generator, record: InnovationRecord,
-              counts: dict, max_parents: np.ndarray | None = None) -> tuple[Population, InnovationRecord]:
+              counts: dict, max_parents: int | None = None) -> tuple[Population, InnovationRecord]:
     """The next generation: ``offspring[s]`` children of each species s, grouped by species (elites first).
-    ``max_parents`` (k,): at most this many of a species' best members are parents (1: its champion alone)."""
+    ``max_parents``: at most this many of each species' best members are parents (1: its champion alone)."""
     k = len(offspring)
     score = fitness.score
     order = np.lexsort((-score, member))  # by species, best first (ties by genome index)
