@@ -18,6 +18,7 @@ import numpy as np
 
 import jaxarm
 from experiments import compile_cache, runfolder, runner, seeds, table1
+from experiments.reach_experiment import AA_SOURCES, PA_SOURCES
 from experiments import config as experiment_config
 from experiments.runfolder import RunError
 from experiments.schema import ConfigError
@@ -226,8 +227,8 @@ def add_reach(subparsers):
     parser.add_argument("--out", metavar="FILE.json", help="output (default: FILE.reach.json next to the CSV)")
     parser.add_argument("--steps", type=int, help="control steps of 50 ms (default: the run's evaluation.steps)")
     parser.add_argument("--controller", default="neat_pa+neat_aa_working", metavar="COMBINATION",
-                        help="reference, or PA+AA with PA in {dls, neat_pa}, AA in {classical, neat_aa_working, "
-                             "neat_aa_paper} (default: neat_pa+neat_aa_working)")
+                        help=f"reference, or PA+AA with PA in {{{', '.join(PA_SOURCES)}}}, AA in "
+                             f"{{{', '.join(AA_SOURCES)}}} (default: neat_pa+neat_aa_working)")
     parser.set_defaults(run=reach)
 
 

@@ -169,6 +169,8 @@ PAPER_PA = PositionAngleControllerConfig(
 PAPER_AA = AngleActivationControllerConfig(
     enabled=False, features=AngleActivationFeaturesConfig(inputs=PAPER_AA_INPUTS, excitation_scale="calibrated"),
     neat={"preset": "paper"}, stages=(StageConfig("regression", 150),))
+# The working design's Angle-Activation net with memory, to compare with the feed-forward one in one run.
+RECURRENT_AA = AngleActivationControllerConfig(enabled=False, recurrent=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,6 +181,9 @@ class ReachControllersConfig:
     angle_activation_working: AngleActivationControllerConfig = option(
         AngleActivationControllerConfig(), "Angle-Activation network, working design: commanded fibre-length "
         "change and fibre velocities, evolved on closed-loop reaching")
+    angle_activation_recurrent: AngleActivationControllerConfig = option(
+        RECURRENT_AA, "Angle-Activation network, working design with memory: as angle_activation_working, but "
+        "recurrent (its node values carry over between control steps)")
     position_angle_paper: PositionAngleControllerConfig = option(
         PAPER_PA, "Position-Angle network, the paper's design: theta and the target relative to the hand")
     angle_activation_paper: AngleActivationControllerConfig = option(
@@ -189,11 +194,11 @@ class ReachControllersConfig:
 # Combination parts: the controller each one needs (None: an analytic stage, always there).
 PA_SOURCES = {"dls": None, "neat_pa": "position_angle", "neat_pa_paper": "position_angle_paper"}
 AA_SOURCES = {"classical": None, "neat_aa_working": "angle_activation_working",
-              "neat_aa_paper": "angle_activation_paper"}
+              "neat_aa_recurrent": "angle_activation_recurrent", "neat_aa_paper": "angle_activation_paper"}
 SOURCE_CONTROLLERS = {**PA_SOURCES, **AA_SOURCES}
 # Training order (the closed-loop stages may use the evolved Position-Angle network) and NEAT seed offsets.
-CONTROLLERS = {"position_angle": 0, "angle_activation_working": 1, "position_angle_paper": 3,
-               "angle_activation_paper": 2}
+CONTROLLERS = {"position_angle": 0, "angle_activation_working": 1, "angle_activation_recurrent": 4,
+               "position_angle_paper": 3, "angle_activation_paper": 2}
 
 
 def combination_parts(name: str) -> tuple[str, str]:
@@ -227,7 +232,7 @@ class EvaluationConfig:
     combinations: tuple[str, ...] = option(
         ["reference", "neat_pa+classical", "neat_pa+neat_aa_working", "dls+neat_aa_working"],
         "controller combinations: reference (DLS + classical) or PA+AA, PA in {dls, neat_pa, neat_pa_paper}, AA "
-        "in {classical, neat_aa_working, neat_aa_paper}")
+        "in {classical, neat_aa_working, neat_aa_recurrent, neat_aa_paper}")
 
     def check(self, path):
         if self.hold_steps > self.steps:
@@ -360,7 +365,7 @@ def load_features(path):
 
 
 def policy(folder, config, p, source: str):
-    """The policy stage `source` (dls, classical, neat_pa, neat_aa_working, neat_aa_paper) of a run."""
+    """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run."""
     if source == "dls":
         d = config.datasets.position_angle
         return reference.dls_policy(p, math.radians(d.max_step_deg), d.damping_m)

@@ -227,12 +227,17 @@ def test_paper_config_trains_the_faithful_design_side_by_side():
     faithful = paper.controllers.angle_activation_paper
     assert faithful.enabled and faithful.features.inputs == ("fiber_length", "fiber_velocity", "dtheta")
     assert paper.controllers.position_angle_paper.features.target_frames == ("base",)
-    assert list(paper.trained_controllers()) == ["position_angle", "angle_activation_working", "position_angle_paper",
+    assert list(paper.trained_controllers()) == ["position_angle", "angle_activation_working",
+                                                 "angle_activation_recurrent", "position_angle_paper",
                                                  "angle_activation_paper"]
+    recurrent, working = paper.controllers.angle_activation_recurrent, paper.controllers.angle_activation_working
+    assert recurrent.recurrent and not working.recurrent
+    assert (recurrent.features, recurrent.neat, recurrent.stages) == (working.features, working.neat, working.stages)
+    assert not recurrent.neat_config("r").feed_forward and working.neat_config("w").feed_forward
     assert (paper.datasets.position_angle.n_targets, paper.datasets.position_angle.steps) == (31, 200)
     assert paper.datasets.angle_activation_paper.levels == (0.0, 0.5, 1.0)
-    assert {"neat_pa_paper+neat_aa_paper", "neat_pa+neat_aa_working", "neat_pa+classical", "reference"} <= set(
-        paper.evaluation.combinations)
+    assert {"neat_pa_paper+neat_aa_paper", "neat_pa+neat_aa_working", "neat_pa+neat_aa_recurrent", "neat_pa+classical",
+            "reference"} <= set(paper.evaluation.combinations)
 
 
 def test_dataset_sections_are_keyword_parameters_of_their_builders_with_the_same_defaults():
