@@ -242,11 +242,56 @@ def _moved(state, rate, dt):
     return ArmState(posture(theta), omega, state.activation + dt * rate.activation)
 
 
+def _predicted_stops(p, theta, omega, dt):
+    """The soft stops at the end of a step taken at the current speed, per joint: (torque at
+    theta + dt omega, its stiffness -d torque/d theta, its damping -d torque/d omega), N m, N m/rad, N m s/rad.
+
+    The slopes are those of the active stop (zero where it does not push): K spring'(d) plus the damping
+    term's C ramp'(d) v while the joint moves in, and C ramp(d)."""
+    torques, stiffnesses, dampings = [], [], []
+    for k in range(3):
+        predicted = theta[k] + dt * omega[k]
+        stiffness, damping, transition = (p.stop_stiffness_nm_per_rad[k], p.stop_damping_nms_per_rad[k],
+                                          p.stop_transition_rad)
+        pushes, slopes = [], []
+        for depth, inward_speed in ((jnp.maximum(p.joint_lower_rad[k] - predicted, 0.0), -omega[k]),
+                                    (jnp.maximum(predicted - p.joint_upper_rad[k], 0.0), omega[k])):
+            push = _stop_push(stiffness, damping, transition, depth, inward_speed)
+            onset = depth < transition
+            depth_slope = (stiffness * jnp.where(onset, depth / transition, 1.0)
+                           + damping * jnp.where(onset, jnp.maximum(inward_speed, 0.0) / transition, 0.0))
+            active = push > 0.0
+            pushes.append(push)
+            slopes.append((jnp.where(active, depth_slope, 0.0),
+                           jnp.where(active, damping * jnp.minimum(depth / transition, 1.0), 0.0)))
+        torques.append(pushes[0] - pushes[1])
+        stiffnesses.append(slopes[0][0] + slopes[1][0])  # at most one of the two stops is reached
+        dampings.append(slopes[0][1] + slopes[1][1])
+    return torques, stiffnesses, dampings
+
+
 def _semi_implicit_euler(p, state, excitation, dt):
-    rate = _derivative(p, state, excitation)
-    omega = tuple(w + dt * dw for w, dw in zip(state.omega, rate.omega))
-    theta = tuple(q + dt * w for q, w in zip(state.theta.theta, omega))
-    return ArmState(posture(theta), omega, state.activation + dt * rate.activation)
+    """omega' = omega + dt theta'', theta' = theta + dt omega', with the soft stops taken implicitly.
+
+    The stops are stiff and zero inside the range, so an explicit step lets a fast joint (the whipped wrist
+    at ~120 rad/s moves ~7 deg per ms) pass its limit by a whole step's travel before they act. Here they act
+    at the end of the step: linearised about theta + dt omega, M (omega' - omega) = dt (tau_rest - h +
+    tau_stop(theta', omega')) becomes (M + dt C + dt^2 K) theta'' = tau_rest - h + tau_stop(theta + dt omega,
+    omega) (a linearly implicit Euler step in the stops: first order like the rest, stable for any stop
+    stiffness). Inside the range it is the plain semi-implicit Euler step of `state_derivative`."""
+    pose, omega = state.theta, state.omega
+    muscle = _muscle_torques(p, pose, omega, state.activation)
+    stop, stiffness, damping = _predicted_stops(p, pose.theta, omega, dt)
+    bias = _coriolis(p, pose, omega)
+    rhs = tuple(m + s - p.joint_damping_nms_per_rad[k] * omega[k] - h
+                for k, (m, s, h) in enumerate(zip(muscle, stop, bias)))
+    m11, m12, m13, m22, m23, m33 = _mass_entries(p, pose)
+    extra = [dt * (c + dt * k) for k, c in zip(stiffness, damping)]
+    acceleration = _solve_mass((m11 + extra[0], m12, m13, m22 + extra[1], m23, m33 + extra[2]), rhs)
+    omega = tuple(w + dt * dw for w, dw in zip(omega, acceleration))
+    theta = tuple(q + dt * w for q, w in zip(pose.theta, omega))
+    activation = state.activation + dt * _activation_rate(p, state.activation, excitation)
+    return ArmState(posture(theta), omega, activation)
 
 
 def _rk4(p, state, excitation, dt):

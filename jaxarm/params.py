@@ -171,10 +171,10 @@ def default_params(dtype=jnp.float32, integrator="semi_implicit_euler", referenc
         joint_upper_rad=array(_degrees(150.0, 150.0, 100.0)),
         # Soft joint stops (jaxarm.dynamics.joint_damping_and_limit_torques), sized per joint to arrest the
         # fastest joint speeds measured at a stop under constant excitations in [0, 1]^9 (about 27, 50 and
-        # 121 rad/s: the light hand whips when the elbow stops) within 5 deg (the wrist within one 1 ms step
-        # of travel, ~7 deg, which no stop that is zero inside the range can shorten), while each stop, on the
-        # smallest effective inertia of its joint I = 1 / (M^-1)_jj = (0.110, 0.0130, 0.00157) kg m^2, stays
-        # inside the stability bound of the 1 ms semi-implicit Euler step for a damped oscillator,
+        # 107 rad/s: the light hand whips when the elbow stops) within 5 deg. The 1 ms step takes them
+        # implicitly (stable for any K, C); each also stays, on the smallest effective inertia of its joint
+        # I = 1 / (M^-1)_jj = (0.110, 0.0130, 0.00157) kg m^2, inside the stability bound of an explicit
+        # semi-implicit Euler step of `state_derivative` at 1 ms for a damped oscillator,
         # (omega_n dt)^2 + 2 (C / I) dt < 4: omega_n dt = sqrt(K / I) dt = (0.30, 0.55, 0.70),
         # (C / I) dt = (0.64, 1.38, 1.15).
         stop_stiffness_nm_per_rad=array([10000.0, 4000.0, 770.0]),

@@ -209,9 +209,10 @@ def test_soft_stops_are_zero_inside_the_range_continuous_and_never_pull(p64):
     assert slope(width * (1 + 1e-9)) == pytest.approx(stiffness, rel=1e-12)
 
 
-def test_each_stop_is_inside_the_stability_bound_of_the_1_ms_step(p64):
-    """A stop on the smallest effective inertia of its joint, I = 1 / (M^-1)_jj over the range of motion, is a
-    damped oscillator x'' = -(K / I) x - (C / I) x'; semi-implicit Euler is stable for it iff
+def test_each_stop_is_inside_the_stability_bound_of_an_explicit_1_ms_step(p64):
+    """`step` takes the stops implicitly; a user's explicit step of `state_derivative` must stay stable too. A
+    stop on the smallest effective inertia of its joint, I = 1 / (M^-1)_jj over the range of motion, is a
+    damped oscillator x'' = -(K / I) x - (C / I) x'; explicit semi-implicit Euler is stable for it iff
     (omega_n dt)^2 + 2 (C / I) dt < 4 (trace and determinant of its 2 x 2 step map)."""
     mass = np.asarray(jax.jit(jax.vmap(lambda t: ja.mass_matrix(p64, t)))(rom_grid(p64, 9)))
     inertia = (1.0 / np.diagonal(np.linalg.inv(mass), axis1=1, axis2=2)).min(axis=0)
@@ -409,16 +410,15 @@ def stop_cases(p, n_random):
             jnp.asarray(np.concatenate([np.tile(cube, (len(rom_corners), 1)), excitations]), p.dtype))
 
 
-# Largest excursion past a stop (deg) allowed per joint. The wrist's is wider: the hand, whipped when the
-# elbow stops, reaches its stops at up to ~120 rad/s, i.e. ~7 deg per 1 ms step, and a stop that is zero inside
-# the range cannot act before the first step past it.
-STOP_EXCURSION_BOUNDS_DEG = (5.0, 5.0, 7.0)
+# Largest excursion past a stop (deg) allowed per joint. The hand, whipped when the elbow stops, reaches its
+# stops at up to ~110 rad/s, i.e. ~6 deg per 1 ms step: only a step that takes the stops at its end holds it.
+STOP_EXCURSION_BOUNDS_DEG = (5.0, 5.0, 5.0)
 
 
 def test_no_joint_passes_a_stop_by_more_than_its_bound_under_any_held_excitation():
-    """Constant excitations in [0, 1]^9 drive the arm at up to ~27 (shoulder), ~50 (elbow) and ~120 rad/s
-    (wrist) into its stops; shoulder and elbow go at most 5 deg past a limit, the wrist 7 deg. One jitted vmap
-    over 4,608 arms in float32 at the default 1 ms semi-implicit Euler step."""
+    """Constant excitations in [0, 1]^9 drive the arm at up to ~27 (shoulder), ~50 (elbow) and ~110 rad/s
+    (wrist) into its stops; no joint goes more than 5 deg past a limit. One jitted vmap over 4,608 arms in
+    float32 at the default 1 ms semi-implicit Euler step."""
     p32 = ja.default_params(jnp.float32)
     depth, speed, finite = (np.asarray(x) for x in stop_excursions(p32, *stop_cases(p32, 256)))
     assert finite.all() and speed.max() < 400.0
@@ -480,6 +480,31 @@ def test_semi_implicit_euler_step_and_control_step_as_substeps(p64):
     stepped = integrate(p64, state, excitation, 1e-3, p64.substeps)
     for a, b in zip(stepped, control_step(p64, state, excitation)):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+def test_at_a_stop_the_step_takes_the_stops_at_the_end_of_the_step(p64):
+    """Past or about to pass a limit, one step solves (M + dt C + dt^2 K) (omega' - omega) / dt = tau_muscle
+    - B omega + tau_stop(theta + dt omega, omega) - h, with K and C the stops' slopes there, taken here by
+    autodiff of the public continuous-time torques (the shoulder enters its onset region at 9 rad/s, the elbow
+    rests 2 deg past its lower limit, the wrist is 0.5 deg from its upper one at 100 rad/s)."""
+    lower, upper = np.asarray(p64.joint_lower_rad), np.asarray(p64.joint_upper_rad)
+    theta = jnp.array([lower[0] + np.radians(0.5), lower[1] - np.radians(2.0), upper[2] - np.radians(0.5)])
+    omega = jnp.array([-9.0, 0.0, 100.0])
+    state = ja.ArmState(theta, omega, jnp.full(9, 0.4))
+    excitation = jnp.linspace(0.0, 1.0, 9)
+    dt = 1e-3
+    new = integrate(p64, state, excitation, dt, 1)
+    other = ja.joint_damping_and_limit_torques
+    predicted = theta + dt * omega
+    assert np.all((predicted < lower) | (predicted > upper))  # every joint meets a stop within the step
+    muscle = ja.joint_torques(p64, state) - other(p64, theta, omega)
+    rhs = muscle + other(p64, predicted, omega) - ja.coriolis(p64, theta, omega)
+    stiffness = -jnp.diagonal(jax.jacfwd(other, argnums=1)(p64, predicted, omega))
+    damping = -jnp.diagonal(jax.jacfwd(other, argnums=2)(p64, predicted, omega)) - p64.joint_damping_nms_per_rad
+    lhs = (ja.mass_matrix(p64, theta) + jnp.diag(dt * damping + dt * dt * stiffness)) @ (new.omega - omega) / dt
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-10)
+    np.testing.assert_allclose(new.theta, theta + dt * new.omega, rtol=1e-14)
+    assert float(new.theta[2] - upper[2]) < 0.5 * dt * float(omega[2])  # the wrist is braked within the step
 
 
 def test_rollout_returns_the_state_after_each_control_step(p64):
