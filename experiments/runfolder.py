@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 
 from experiments.reach_metrics import reach_table
-from experiments.schema import differences, to_dict
+from experiments.schema import ConfigError, build, differences, to_dict
 from experiments.shares import Share
 from jaxneat.genome_io import write_atomically
 from jaxneat.report import counted
@@ -187,8 +187,14 @@ def recorded_overrides(folder) -> list[str]:
 
 
 def check_same_config(folder, config, who: str) -> None:
-    """A RunError unless ``config`` is the one ``folder`` was run with (naming the differing keys)."""
-    changed = differences(read_json(pathlib.Path(folder) / CONFIG_AS_RUN), json.loads(json.dumps(to_dict(config))))
+    """A RunError unless ``config`` is the one ``folder`` was run with (naming the differing keys). Keys added
+    to the schema after the run was started count at their defaults (which keep the former behaviour)."""
+    recorded = read_json(pathlib.Path(folder) / CONFIG_AS_RUN)
+    try:
+        recorded = to_dict(build(type(config), recorded))
+    except ConfigError:  # a key the schema no longer has: compare as saved, which names it
+        pass
+    changed = differences(json.loads(json.dumps(recorded)), json.loads(json.dumps(to_dict(config))))
     if changed:
         raise RunError(f"{who}: the config differs from the one {folder} was run with, at: "
                        f"{', '.join(changed[:8])}{' ...' if len(changed) > 8 else ''}")

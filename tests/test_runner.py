@@ -121,6 +121,19 @@ def test_resume_refuses_another_config(tmp_path):
         start(tmp_path, text)
 
 
+def test_resume_reads_keys_the_run_predates_at_their_defaults(tmp_path):
+    """A run folder saved before a key existed (here: a whole controller) resumes, since the default keeps the
+    former behaviour; the same key at another value is a different config, named."""
+    text = SMOKE.read_text()
+    start(tmp_path, text)
+    saved = json.loads((tmp_path / runfolder.CONFIG_AS_RUN).read_text())
+    del saved["controllers"]["angle_activation_recurrent"]
+    (tmp_path / runfolder.CONFIG_AS_RUN).write_text(json.dumps(saved))
+    start(tmp_path, text, resume=True)
+    with pytest.raises(runfolder.RunError, match=r"at: controllers\.angle_activation_recurrent\.enabled$"):
+        start(tmp_path, text, resume=True, assignments=["controllers.angle_activation_recurrent.enabled=true"])
+
+
 def test_a_run_of_classical_combinations_only_trains_nothing_and_evaluates(tmp_path):
     """With no NEAT part in any combination, no controller is trained and no training set is built: the
     held-out targets then exclude nothing, and the evaluation runs."""
