@@ -18,8 +18,8 @@ import numpy as np
 
 import jaxarm
 from experiments import compile_cache, runfolder, runner, seeds, table1
-from experiments.reach_experiment import AA_SOURCES, PA_SOURCES
 from experiments import config as experiment_config
+from experiments.reach_experiment import AA_SOURCES, PA_SOURCES
 from experiments.runfolder import RunError
 from experiments.schema import ConfigError
 from experiments.shares import Share, SharesIncomplete, check_coordinator, detected_share
