@@ -140,16 +140,32 @@ def _stop_push(stiffness, damping, transition, depth, inward_speed):
     return jnp.maximum(stiffness * spring + damping * ramp * inward_speed, 0.0)
 
 
+def _joint_stops(p, k, angle, speed):
+    """Joint k's soft stops at `angle` (rad) moving at `speed` (rad/s): (torque N m, its stiffness
+    -d torque/d angle N m/rad, its damping -d torque/d speed N m s/rad).
+
+    The slopes are those of the stop that pushes (zero where none does): K spring'(d) plus the damping term's
+    C ramp'(d) v while the joint moves in, and C ramp(d)."""
+    stiffness, damping, transition = (p.stop_stiffness_nm_per_rad[k], p.stop_damping_nms_per_rad[k],
+                                      p.stop_transition_rad)
+    pushes, depth_slopes, speed_slopes = [], [], []
+    for depth, inward_speed in ((jnp.maximum(p.joint_lower_rad[k] - angle, 0.0), -speed),
+                                (jnp.maximum(angle - p.joint_upper_rad[k], 0.0), speed)):
+        push = _stop_push(stiffness, damping, transition, depth, inward_speed)
+        onset = depth < transition
+        active = push > 0.0
+        pushes.append(push)
+        depth_slopes.append(jnp.where(active, stiffness * jnp.where(onset, depth / transition, 1.0)
+                                      + damping * jnp.where(onset, jnp.maximum(inward_speed, 0.0) / transition, 0.0),
+                                      0.0))
+        speed_slopes.append(jnp.where(active, damping * jnp.minimum(depth / transition, 1.0), 0.0))
+    # at most one of the two stops is reached
+    return pushes[0] - pushes[1], depth_slopes[0] + depth_slopes[1], speed_slopes[0] + speed_slopes[1]
+
+
 def _damping_and_limits(p, theta, omega):
-    torques = []
-    for k in range(3):
-        below = jnp.maximum(p.joint_lower_rad[k] - theta[k], 0.0)
-        above = jnp.maximum(theta[k] - p.joint_upper_rad[k], 0.0)
-        stop = [p.stop_stiffness_nm_per_rad[k], p.stop_damping_nms_per_rad[k], p.stop_transition_rad]
-        push_up = _stop_push(*stop, below, -omega[k])
-        push_down = _stop_push(*stop, above, omega[k])
-        torques.append(push_up - push_down - p.joint_damping_nms_per_rad[k] * omega[k])
-    return tuple(torques)
+    return tuple(_joint_stops(p, k, theta[k], omega[k])[0] - p.joint_damping_nms_per_rad[k] * omega[k]
+                 for k in range(3))
 
 
 def joint_damping_and_limit_torques(p, theta, omega):
@@ -242,34 +258,6 @@ def _moved(state, rate, dt):
     return ArmState(posture(theta), omega, state.activation + dt * rate.activation)
 
 
-def _predicted_stops(p, theta, omega, dt):
-    """The soft stops at the end of a step taken at the current speed, per joint: (torque at
-    theta + dt omega, its stiffness -d torque/d theta, its damping -d torque/d omega), N m, N m/rad, N m s/rad.
-
-    The slopes are those of the active stop (zero where it does not push): K spring'(d) plus the damping
-    term's C ramp'(d) v while the joint moves in, and C ramp(d)."""
-    torques, stiffnesses, dampings = [], [], []
-    for k in range(3):
-        predicted = theta[k] + dt * omega[k]
-        stiffness, damping, transition = (p.stop_stiffness_nm_per_rad[k], p.stop_damping_nms_per_rad[k],
-                                          p.stop_transition_rad)
-        pushes, slopes = [], []
-        for depth, inward_speed in ((jnp.maximum(p.joint_lower_rad[k] - predicted, 0.0), -omega[k]),
-                                    (jnp.maximum(predicted - p.joint_upper_rad[k], 0.0), omega[k])):
-            push = _stop_push(stiffness, damping, transition, depth, inward_speed)
-            onset = depth < transition
-            depth_slope = (stiffness * jnp.where(onset, depth / transition, 1.0)
-                           + damping * jnp.where(onset, jnp.maximum(inward_speed, 0.0) / transition, 0.0))
-            active = push > 0.0
-            pushes.append(push)
-            slopes.append((jnp.where(active, depth_slope, 0.0),
-                           jnp.where(active, damping * jnp.minimum(depth / transition, 1.0), 0.0)))
-        torques.append(pushes[0] - pushes[1])
-        stiffnesses.append(slopes[0][0] + slopes[1][0])  # at most one of the two stops is reached
-        dampings.append(slopes[0][1] + slopes[1][1])
-    return torques, stiffnesses, dampings
-
-
 def _semi_implicit_euler(p, state, excitation, dt):
     """omega' = omega + dt theta'', theta' = theta + dt omega', with the soft stops taken implicitly.
 
@@ -281,7 +269,8 @@ def _semi_implicit_euler(p, state, excitation, dt):
     stiffness). Inside the range it is the plain semi-implicit Euler step of `state_derivative`."""
     pose, omega = state.theta, state.omega
     muscle = _muscle_torques(p, pose, omega, state.activation)
-    stop, stiffness, damping = _predicted_stops(p, pose.theta, omega, dt)
+    # the stops where the step would end at the current speed
+    stop, stiffness, damping = zip(*(_joint_stops(p, k, pose.theta[k] + dt * omega[k], omega[k]) for k in range(3)))
     bias = _coriolis(p, pose, omega)
     rhs = tuple(m + s - p.joint_damping_nms_per_rad[k] * omega[k] - h
                 for k, (m, s, h) in enumerate(zip(muscle, stop, bias)))
