@@ -164,25 +164,27 @@ class NEAT:
             None if state.best_genome is None else state.best_genome.fitness,
             state.history[-1].get("generations_since_record", 0) if state.history else 0)
         refocused = 0 < c.population_stagnation <= since
+        offspring = None  # every species stagnated: extinction
         if refocused:
             since = 0
             offspring = stagnation.refocused_offspring(fitness.value, member, species.count, c.pop_size)
             species = dataclasses.replace(species, last_improved=np.where(offspring > 0, generation,
                                                                           species.last_improved))
+            # children of the two champions alone, no mating with other species
+            mating, parents = c.replace(interspecies_mating_rate=0.0), 1
         elif not stagnant.all():
             shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
             sizes = np.bincount(member, minlength=species.count)
             offspring = allocate_offspring(shares, sizes, ~stagnant, c.pop_size)
+            mating, parents = c, None
+        if offspring is not None:
+            next_pop, record = reproduce(pop, fitness, member, offspring, mating, rng, state.innovation, counts,
+                                         max_parents=parents)
+            surviving = species.take(np.flatnonzero(offspring > 0))
         elif not c.reset_on_extinction:
             raise CompleteExtinctionError(
                 f"generation {generation}: every species stagnated for max_stagnation = "
                 f"{c.max_stagnation} generations (species_elitism = 0, reset_on_extinction = false)")
-        if refocused or not stagnant.all():
-            # a refocused generation: children of the two champions alone, no mating with other species
-            mating, parents = (c.replace(interspecies_mating_rate=0.0), 1) if refocused else (c, None)
-            next_pop, record = reproduce(pop, fitness, member, offspring, mating, rng, state.innovation, counts,
-                                         max_parents=parents)
-            surviving = species.take(np.flatnonzero(offspring > 0))
         else:
             next_pop, record = self._minimal_genomes(rng, c.pop_size), state.innovation
             next_pop = next_pop.with_capacity(max(next_pop.node_capacity, pop.node_capacity),
