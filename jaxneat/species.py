@@ -25,8 +25,10 @@ from jaxneat.genome import Population
 class _Reference:
     """k reference genomes (species representatives) prepared for distances to many genomes.
 
-    Columns are the innovations present in the references only (a genome's other genes match nothing);
-    presence is held as bitsets, so counting matching genes is a popcount, free of BLAS threading.
+    Columns are the innovations present in the references only (a genome's other genes match nothing).
+    Presence is also held transposed, one row per column plus an empty row for unknown genes, so the
+    matching genes of many genomes are counted by gathering one row per gene slot: R x k work per slot, and
+    genomes have few slots next to the width of a bitset over every innovation.
     """
 
     def __init__(self, ref: Population, rows=None):
@@ -39,10 +41,11 @@ class _Reference:
         present = np.zeros((k, width), bool)
         present[r, column] = True
         self.present = present
-        self.bits = _bitsets(present)
+        # A count of matching genes never exceeds the reference's gene count: the smallest exact type.
+        self.present_by_column = np.zeros((width + 1, k), np.min_scalar_type(int(self.count.max(initial=0))))
+        self.present_by_column[:width] = present.T
         self.weight = np.zeros((k, width), np.float32)
         self.weight[r, column] = weight[r, slot]
-        self.cumulative = np.cumsum(present, axis=1)
         self.last = np.where(self.count > 0, innovation[np.arange(k), np.maximum(self.count - 1, 0)], -1)
 
     def columns(self, innovation: np.ndarray, valid: np.ndarray):
@@ -54,20 +57,23 @@ class _Reference:
 
     def gene_distance(self, innovation, valid, column, known, config):
         """(R, k) gene-count part c1 E / N + c2 D / N and the number of matching genes."""
-        n_genomes, width = valid.shape[0], self.innovations.size
-        onehot = np.zeros((n_genomes, width + 1), bool)  # the last column collects unknown genes
-        onehot[np.arange(n_genomes)[:, None], np.where(known, column, width)] = True
-        matching = _common_bits(_bitsets(onehot[:, :width]), self.bits)
+        slot_column = np.where(known, column, self.innovations.size)  # unknown genes: the empty row
+        matching = np.zeros((valid.shape[0], self.count.size), self.present_by_column.dtype)
+        for slot in range(slot_column.shape[1]):
+            matching += self.present_by_column[slot_column[:, slot]]
+        matching = matching.astype(np.int32)
         count = valid.sum(axis=1, dtype=np.int32)
-        unmatched = count[:, None] + self.count[None, :] - 2 * matching  # E + D
         c1, c2 = config.compatibility_excess_coefficient, config.compatibility_disjoint_coefficient
-        part = c2 * unmatched
+        part = (count[:, None] + self.count[None, :] - 2 * matching).astype(np.float64)  # E + D
+        part *= c2
         if c1 != c2:  # c1 E + c2 D = c2 (E + D) + (c1 - c2) E
-            part = part + (c1 - c2) * self.excess(innovation, valid, count)
+            part += (c1 - c2) * self.excess(innovation, valid, count)
         if max(count.max(initial=0), self.count.max(initial=0)) < config.compatibility_normalize_min_genes:
             return part, matching  # N = 1 for every pair
         larger = np.maximum(count[:, None], self.count[None, :])
-        return part / np.where(larger < config.compatibility_normalize_min_genes, 1, np.maximum(larger, 1)), matching
+        larger[larger < max(config.compatibility_normalize_min_genes, 1)] = 1  # and N >= 1
+        part /= larger
+        return part, matching
 
     def excess(self, innovation, valid, count):
         """(R, k) excess genes: a genome's genes beyond a reference's last innovation, and vice versa."""
@@ -83,7 +89,8 @@ class _Reference:
         excess[:, order] = beyond[:, 1:k + 1]
         last = np.where(count > 0, innovation[np.arange(n_genomes), np.maximum(count - 1, 0)], -1)
         column_of_last = np.searchsorted(self.innovations, last, side="right") - 1
-        ref_up_to_last = np.where(column_of_last[:, None] >= 0, self.cumulative[:, column_of_last.clip(0)].T, 0)
+        cumulative = np.cumsum(self.present, axis=1)
+        ref_up_to_last = np.where(column_of_last[:, None] >= 0, cumulative[:, column_of_last.clip(0)].T, 0)
         return excess + (self.count[None, :] - ref_up_to_last)
 
     def mean_weight_difference(self, weight, column, known, genome, ref, matching):
@@ -101,22 +108,6 @@ def _genes(pop: Population, rows=None):
     if rows is None:
         return pop.conn_innovation[:, :used], valid[:, :used], pop.conn_weight[:, :used]
     return pop.conn_innovation[rows, :used], valid[:, :used], pop.conn_weight[rows, :used]
-
-
-def _bitsets(mask: np.ndarray) -> np.ndarray:
-    """(R, W) bool -> (R, ceil(W / 64)) uint64 bitsets."""
-    words = max(1, -(-mask.shape[1] // 64))
-    padded = np.zeros((mask.shape[0], 64 * words), bool)
-    padded[:, :mask.shape[1]] = mask
-    return np.packbits(padded, axis=1, bitorder="little").view(np.uint64)
-
-
-def _common_bits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(R, k) number of common set bits of every row pair (a word at a time: no reduction over a tiny axis)."""
-    out = np.zeros((a.shape[0], b.shape[0]), np.uint16)
-    for word in range(a.shape[1]):
-        out += np.bitwise_count(a[:, word, None] & b[None, :, word])
-    return out.astype(np.int32)
 
 
 def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
@@ -137,8 +128,10 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
     (-1 if none).
 
     The gene-count part depends only on a genome's set of innovations, so it is computed once per distinct
-    set (most children share their parent's); the weight term only for each genome's next few candidates
-    (gene-count part below the threshold), round after round, so most pairs never need it.
+    set (most children share their parent's); the weight term only for each genome's next candidates
+    (gene-count part below the threshold), round after round, so most pairs never need it. A round tries
+    twice as many candidates as the last, so a genome with hundreds of candidates needs few rounds and at
+    most twice the pairs it needed.
     """
     innovation, valid, weight = _genes(pop, rows)
     column, known = ref.columns(innovation, valid)
@@ -156,8 +149,9 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
     remaining = per_structure[structure_of]
     done = np.zeros(valid.shape[0], np.int64)
     active = np.flatnonzero(remaining > 0)
+    per_round = _FIRST_ROUND_CANDIDATES
     while active.size:
-        take = np.minimum(_CANDIDATES_PER_ROUND, remaining[active] - done[active])
+        take = np.minimum(per_round, remaining[active] - done[active])
         genome = np.repeat(active, take)
         pair = first_pair[genome] + done[genome] + group_ranks(take)
         ref_index, s = pair_ref[pair], pair_structure[pair]
@@ -168,6 +162,7 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
         found[genome[firsts]] = ref_index[firsts]
         done[active] += take
         active = active[(found[active] < 0) & (done[active] < remaining[active])]
+        per_round *= 2
     return found
 
 
@@ -191,7 +186,7 @@ def _distinct_gene_sets(innovation: np.ndarray, valid: np.ndarray):
     return first, structure_of.reshape(-1)
 
 
-_CANDIDATES_PER_ROUND = 4
+_FIRST_ROUND_CANDIDATES = 4
 _FOUNDER_BLOCK = 64
 
 

@@ -57,6 +57,23 @@ def test_distance_symmetric_and_matches_reference_on_evolved_genomes():
     assert np.allclose(d[np.ix_(some, some)], reference, atol=1e-6)
 
 
+
+@pytest.mark.parametrize("normalize_min_genes", [0, 20])
+def test_distance_of_genomes_with_hundreds_of_genes_matches_reference(normalize_min_genes):
+    # Over 255 genes a genome: the counts of matching genes no longer fit a byte.
+    c = NEATConfig.preset("paper", num_inputs=18, num_outputs=15, pop_size=12, node_add_prob=0.5,
+                          conn_add_prob=0.5, compatibility_normalize_min_genes=normalize_min_genes)
+    neat = NEAT(c)
+    state = neat.init(1)
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        state, _ = neat.tell(state, rng.random(c.pop_size))
+    pop = state.population
+    assert pop.conn_valid.sum(axis=1).min() > 255
+    d = compatibility(pop, pop, c)
+    reference = np.array([[brute_distance(pop.genome(i), pop.genome(j), c) for j in range(12)] for i in range(12)])
+    assert np.allclose(d, reference, atol=1e-6)
+
 def weight_genomes(values):
     """Genomes with the same topology whose weights all equal ``values[i]``: distance = c3 |v_i - v_j|."""
     pop = minimal_population(len(values), 2, 1, True, 4, 4)
