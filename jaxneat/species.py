@@ -25,10 +25,11 @@ from jaxneat.genome import Population
 class _Reference:
     """k reference genomes (species representatives) prepared for distances to many genomes.
 
-    Columns are the innovations present in the references only (a genome's other genes match nothing).
-    Presence is also held transposed, one row per column plus an empty row for unknown genes, so the
-    matching genes of many genomes are counted by gathering one row per gene slot: R x k work per slot, and
-    genomes have few slots next to the width of a bitset over every innovation.
+    Columns are the innovations present in the references only; a genome's other genes (and its empty
+    slots) go to one extra, empty column. Presence is held transposed, one row per column, so the matching
+    genes of many genomes are counted by gathering one row per gene slot: R x k work per slot, and genomes
+    have few slots next to the width of a bitset over every innovation. Weights and presence are also held
+    row by row and flat, so the genes of a (genome, reference) pair are one gather each.
     """
 
     def __init__(self, ref: Population, rows=None):
@@ -44,20 +45,24 @@ class _Reference:
         # A count of matching genes never exceeds the reference's gene count: the smallest exact type.
         self.present_by_column = np.zeros((width + 1, k), np.min_scalar_type(int(self.count.max(initial=0))))
         self.present_by_column[:width] = present.T
-        self.weight = np.zeros((k, width), np.float32)
-        self.weight[r, column] = weight[r, slot]
+        self.flat_weight = np.zeros((k, width + 1), np.float32)
+        self.flat_weight[r, column] = weight[r, slot]
+        self.flat_weight = self.flat_weight.ravel()
+        self.flat_present = np.zeros((k, width + 1), np.float32)
+        self.flat_present[:, :width] = present
+        self.flat_present = self.flat_present.ravel()
         self.last = np.where(self.count > 0, innovation[np.arange(k), np.maximum(self.count - 1, 0)], -1)
 
-    def columns(self, innovation: np.ndarray, valid: np.ndarray):
-        """Reference column of every gene (R, C) and whether the references know that innovation."""
-        if self.innovations.size == 0:
-            return np.zeros(innovation.shape, np.int64), np.zeros(innovation.shape, bool)
-        column = np.minimum(np.searchsorted(self.innovations, innovation), self.innovations.size - 1)
-        return column, valid & (self.innovations[column] == innovation)
+    def columns(self, innovation: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Reference column of every gene slot (R, C); the empty column for unknown genes and empty slots."""
+        width = self.innovations.size
+        if width == 0:
+            return np.zeros(innovation.shape, np.int64)
+        column = np.minimum(np.searchsorted(self.innovations, innovation), width - 1)
+        return np.where(valid & (self.innovations[column] == innovation), column, width)
 
-    def gene_distance(self, innovation, valid, column, known, config):
+    def gene_distance(self, innovation, valid, slot_column, config):
         """(R, k) gene-count part c1 E / N + c2 D / N and the number of matching genes."""
-        slot_column = np.where(known, column, self.innovations.size)  # unknown genes: the empty row
         matching = np.zeros((valid.shape[0], self.count.size), self.present_by_column.dtype)
         for slot in range(slot_column.shape[1]):
             matching += self.present_by_column[slot_column[:, slot]]
@@ -93,12 +98,15 @@ class _Reference:
         ref_up_to_last = np.where(column_of_last[:, None] >= 0, cumulative[:, column_of_last.clip(0)].T, 0)
         return excess + (self.count[None, :] - ref_up_to_last)
 
-    def mean_weight_difference(self, weight, column, known, genome, ref, matching):
+    def mean_weight_difference(self, weight, slot_column, genome, ref, matching):
         """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
-        col = column[genome]
-        both = known[genome] & self.present[ref[:, None], col]
-        diff = np.abs(weight[genome] - self.weight[ref[:, None], col])
-        return np.where(both, diff, 0.0).sum(axis=1, dtype=np.float64) / np.maximum(matching, 1)
+        flat = slot_column[genome]
+        flat += (ref * (self.innovations.size + 1))[:, None]
+        diff = weight[genome]
+        diff -= np.take(self.flat_weight, flat)
+        np.abs(diff, out=diff)
+        diff *= np.take(self.flat_present, flat)  # 0 unless the gene matches
+        return diff.sum(axis=1, dtype=np.float64) / np.maximum(matching, 1)
 
 
 def _genes(pop: Population, rows=None):
@@ -114,11 +122,11 @@ def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarra
     """(len(a), len(b)) compatibility distances between every genome of ``a`` and every genome of ``b``."""
     ref = _Reference(b)
     innovation, valid, weight = _genes(a)
-    column, known = ref.columns(innovation, valid)
-    distance, matching = ref.gene_distance(innovation, valid, column, known, config)
+    slot_column = ref.columns(innovation, valid)
+    distance, matching = ref.gene_distance(innovation, valid, slot_column, config)
     genome, other = np.nonzero(matching > 0)
     distance[genome, other] += config.compatibility_weight_coefficient * ref.mean_weight_difference(
-        weight, column, known, genome, other, matching[genome, other])
+        weight, slot_column, genome, other, matching[genome, other])
     return distance
 
 
@@ -134,10 +142,10 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
     most twice the pairs it needed.
     """
     innovation, valid, weight = _genes(pop, rows)
-    column, known = ref.columns(innovation, valid)
+    slot_column = ref.columns(innovation, valid)
     structure, structure_of = _distinct_gene_sets(innovation, valid)
-    distance, matching = ref.gene_distance(innovation[structure], valid[structure], column[structure],
-                                           known[structure], config)
+    distance, matching = ref.gene_distance(innovation[structure], valid[structure], slot_column[structure],
+                                           config)
     candidate = distance < threshold
     if config.compatibility_weight_coefficient == 0:
         return np.where(candidate.any(axis=1), np.argmax(candidate, axis=1), -1)[structure_of]
@@ -156,7 +164,7 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
         pair = first_pair[genome] + done[genome] + group_ranks(take)
         ref_index, s = pair_ref[pair], pair_structure[pair]
         total = distance[s, ref_index] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
-            weight, column, known, genome, ref_index, matching[s, ref_index])
+            weight, slot_column, genome, ref_index, matching[s, ref_index])
         close = np.flatnonzero(total < threshold)
         firsts = close[np.r_[True, genome[close][1:] != genome[close][:-1]]] if close.size else close
         found[genome[firsts]] = ref_index[firsts]
