@@ -1,11 +1,21 @@
 """Fixtures shared by the float64 arm tests (a module opts in with
-``pytestmark = pytest.mark.usefixtures("float64_enabled")``), and the versions line every test run ends with.
-The command line's persistent compilation cache is off for the tests (also in their subprocesses), so they
-never write to the user's cache directory."""
+``pytestmark = pytest.mark.usefixtures("float64_enabled")``), the versions line every test run ends with, and
+the session's compilation cache.
+
+The tests, their xdist workers and the command-line subprocesses they start share one persistent JAX
+compilation cache, made for the session and removed after it (never the user's cache directory): a program
+that one test compiled is loaded, not compiled again, by the next test that builds it, as a user's repeated
+commands do. A cached program is the executable the compile made, so results are the same bits."""
 
 import os
+import shutil
+import tempfile
 
-os.environ["JAXNEAT_ARM_COMPILE_CACHE"] = "0"
+SESSION_CACHE = "JAXNEAT_ARM_TEST_SESSION_CACHE"
+MADE_THE_CACHE = SESSION_CACHE not in os.environ  # the first process of the session; xdist's workers inherit it
+if MADE_THE_CACHE:
+    os.environ[SESSION_CACHE] = tempfile.mkdtemp(prefix="jaxneat-arm-test-cache-")
+os.environ["JAXNEAT_ARM_COMPILE_CACHE"] = os.environ[SESSION_CACHE]  # for the command line in subprocesses
 
 import platform  # noqa: E402
 
@@ -18,6 +28,14 @@ import optax  # noqa: E402
 import pytest  # noqa: E402
 
 import jaxarm as ja  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", os.environ[SESSION_CACHE])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def pytest_unconfigure(config):
+    if MADE_THE_CACHE:
+        shutil.rmtree(os.environ[SESSION_CACHE], ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

@@ -38,24 +38,10 @@ AS_IN_A_TERMINAL = ("import runpy, signal; signal.signal(signal.SIGINT, signal.d
                     "runpy.run_module('experiments', run_name='__main__', alter_sys=True)")
 
 
-SUBPROCESS_COMPILE_CACHE = {}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def subprocess_compile_cache(tmp_path_factory):
-    """This module's subprocesses share one persistent compilation cache, as a user's commands do (never the
-    user's own cache, and not the test process's): a resumed session and the later commands load the
-    programs the first session compiled instead of compiling them again."""
-    SUBPROCESS_COMPILE_CACHE["dir"] = str(tmp_path_factory.mktemp("compile-cache"))
-    yield
-    SUBPROCESS_COMPILE_CACHE.clear()
-
-
 def start_process(*argv, cwd, ctrl_c=False):
     """`python -m experiments ARGV` started in a subprocess that imports this checkout (stdout, stderr: text
     pipes, unbuffered so that progress lines arrive as they are printed); ctrl_c: for sending it SIGINT."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
-               JAXNEAT_ARM_COMPILE_CACHE=SUBPROCESS_COMPILE_CACHE.get("dir", "0"))
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")  # with the session's compile cache
     command = ["-c", AS_IN_A_TERMINAL] if ctrl_c else ["-m", "experiments"]
     return subprocess.Popen([sys.executable, *command, *map(str, argv)], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -73,15 +73,6 @@ enabled = false
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def subprocess_compile_cache(tmp_path_factory):
-    """This module's subprocesses share one persistent compilation cache (never the user's): the later
-    processes load what the first compiled, as a user's repeated commands do."""
-    ENV["JAXNEAT_ARM_COMPILE_CACHE"] = str(tmp_path_factory.mktemp("compile-cache"))
-    yield
-    ENV["JAXNEAT_ARM_COMPILE_CACHE"] = "0"
-
-
 def command(config, out, *flags):
     return [sys.executable, "-m", "experiments", "run", str(config), "--out", str(out), *flags]
 
