@@ -42,14 +42,19 @@ def test_distance_matches_a_hand_computation():
     assert normalised[0, 1] == pytest.approx((1.3 * 2 + 0.7 * 3) / 6 + 0.4 * 0.4)
 
 
+def evolved(c, seed, generations):
+    """The population after ``generations`` generations of random fitness."""
+    neat = NEAT(c)
+    state = neat.init(seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(generations):
+        state, _ = neat.tell(state, rng.random(c.pop_size))
+    return state.population
+
+
 def test_distance_symmetric_and_matches_reference_on_evolved_genomes():
     c = CONFIG.replace(pop_size=40, node_add_prob=0.3, conn_add_prob=0.4, compatibility_normalize_min_genes=12)
-    neat = NEAT(c)
-    state = neat.init(3)
-    rng = np.random.default_rng(0)
-    for _ in range(12):
-        state, _ = neat.tell(state, rng.random(c.pop_size))
-    pop = state.population
+    pop = evolved(c, 3, 12)
     d = compatibility(pop, pop, c)
     assert np.allclose(d, d.T, atol=1e-12) and np.all(np.diag(d) == 0)
     some = range(0, 40, 3)
@@ -57,22 +62,17 @@ def test_distance_symmetric_and_matches_reference_on_evolved_genomes():
     assert np.allclose(d[np.ix_(some, some)], reference, atol=1e-6)
 
 
-
 @pytest.mark.parametrize("normalize_min_genes", [0, 20])
 def test_distance_of_genomes_with_hundreds_of_genes_matches_reference(normalize_min_genes):
     # Over 255 genes a genome: the counts of matching genes no longer fit a byte.
     c = NEATConfig.preset("paper", num_inputs=18, num_outputs=15, pop_size=12, node_add_prob=0.5,
                           conn_add_prob=0.5, compatibility_normalize_min_genes=normalize_min_genes)
-    neat = NEAT(c)
-    state = neat.init(1)
-    rng = np.random.default_rng(1)
-    for _ in range(4):
-        state, _ = neat.tell(state, rng.random(c.pop_size))
-    pop = state.population
+    pop = evolved(c, 1, 4)
     assert pop.conn_valid.sum(axis=1).min() > 255
     d = compatibility(pop, pop, c)
     reference = np.array([[brute_distance(pop.genome(i), pop.genome(j), c) for j in range(12)] for i in range(12)])
     assert np.allclose(d, reference, atol=1e-6)
+
 
 def weight_genomes(values):
     """Genomes with the same topology whose weights all equal ``values[i]``: distance = c3 |v_i - v_j|."""
