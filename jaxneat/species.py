@@ -51,22 +51,27 @@ class _Reference:
         self.flat_present = np.zeros((k, width + 1), np.float32)
         self.flat_present[:, :width] = present
         self.flat_present = self.flat_present.ravel()
+        self.index_type = np.int32 if k * (width + 1) < 2**31 else np.int64  # of the flat tables' indices
         self.last = np.where(self.count > 0, innovation[np.arange(k), np.maximum(self.count - 1, 0)], -1)
 
     def columns(self, innovation: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Reference column of every gene slot (R, C); the empty column for unknown genes and empty slots."""
         width = self.innovations.size
         if width == 0:
-            return np.zeros(innovation.shape, np.int64)
-        column = np.minimum(np.searchsorted(self.innovations, innovation), width - 1)
-        return np.where(valid & (self.innovations[column] == innovation), column, width)
+            return np.zeros(innovation.shape, self.index_type)
+        column = np.minimum(np.searchsorted(self.innovations, innovation), width - 1).astype(self.index_type)
+        return np.where(valid & (self.innovations[column] == innovation), column, self.index_type(width))
+
+    def matching(self, slot_column):
+        """(R, k) matching genes of every genome and reference, in the smallest exact unsigned type."""
+        matching = np.zeros((slot_column.shape[0], self.count.size), self.present_by_column.dtype)
+        for slot in range(slot_column.shape[1]):
+            matching += self.present_by_column[slot_column[:, slot]]
+        return matching
 
     def gene_distance(self, innovation, valid, slot_column, config):
         """(R, k) gene-count part c1 E / N + c2 D / N and the number of matching genes."""
-        matching = np.zeros((valid.shape[0], self.count.size), self.present_by_column.dtype)
-        for slot in range(slot_column.shape[1]):
-            matching += self.present_by_column[slot_column[:, slot]]
-        matching = matching.astype(np.int32)
+        matching = self.matching(slot_column).astype(np.int32)
         count = valid.sum(axis=1, dtype=np.int32)
         c1, c2 = config.compatibility_excess_coefficient, config.compatibility_disjoint_coefficient
         part = (count[:, None] + self.count[None, :] - 2 * matching).astype(np.float64)  # E + D
@@ -79,6 +84,42 @@ class _Reference:
         larger[larger < max(config.compatibility_normalize_min_genes, 1)] = 1  # and N >= 1
         part /= larger
         return part, matching
+
+    def candidates(self, innovation, valid, slot_column, threshold, config):
+        """The pairs (genome, reference) whose gene-count part is below ``threshold``, in row-major order:
+        (genome index, reference index, gene-count part, matching genes), the part with the same float64
+        arithmetic as ``gene_distance``.
+
+        With c1 = c2 the part is c2 (E + D) / N, so a pair is a candidate exactly when its integer E + D is
+        below a bound that depends only on N: the test runs on small integers, and the float part is
+        computed for the candidates only.
+        """
+        c1, c2 = config.compatibility_excess_coefficient, config.compatibility_disjoint_coefficient
+        if c1 != c2:
+            part, matching = self.gene_distance(innovation, valid, slot_column, config)
+            genome, ref = np.nonzero(part < threshold)
+            return genome, ref, part[genome, ref], matching[genome, ref]
+        matching = self.matching(slot_column)
+        count = valid.sum(axis=1, dtype=np.int32)
+        most = int(max(count.max(initial=0), self.count.max(initial=0)))
+        small = np.min_scalar_type(2 * most + 1)  # holds E + D and the bounds below
+        differing = count.astype(small)[:, None] + self.count.astype(small)[None, :]
+        differing -= matching
+        differing -= matching  # E + D
+        normalised = most >= config.compatibility_normalize_min_genes
+        genes = np.arange(most + 1)
+        # N of a pair: the larger gene count, 1 below compatibility_normalize_min_genes (and N >= 1)
+        divisor = np.where(genes < max(config.compatibility_normalize_min_genes, 1), 1, genes) if normalised \
+            else np.ones_like(genes)
+        # bound[n]: the candidates' E + D are below it when N = divisor[n]. It never decreases with n, so
+        # the bound at the larger count of a pair is the larger of the two counts' bounds.
+        bound = _below_counts(c2, divisor, threshold, 2 * most).astype(small)
+        genome, ref = np.nonzero(differing < np.maximum(bound[count][:, None], bound[self.count][None, :]))
+        part = differing[genome, ref].astype(np.float64)
+        part *= c2
+        if normalised:
+            part /= divisor[np.maximum(count[genome], self.count[ref])]
+        return genome, ref, part, matching[genome, ref].astype(np.int32)
 
     def excess(self, innovation, valid, count):
         """(R, k) excess genes: a genome's genes beyond a reference's last innovation, and vice versa."""
@@ -101,7 +142,7 @@ class _Reference:
     def mean_weight_difference(self, weight, slot_column, genome, ref, matching):
         """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
         flat = slot_column[genome]
-        flat += (ref * (self.innovations.size + 1))[:, None]
+        flat += (ref * (self.innovations.size + 1)).astype(flat.dtype)[:, None]
         diff = weight[genome]
         diff -= np.take(self.flat_weight, flat)
         np.abs(diff, out=diff)
@@ -144,14 +185,15 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
     innovation, valid, weight = _genes(pop, rows)
     slot_column = ref.columns(innovation, valid)
     structure, structure_of = _distinct_gene_sets(innovation, valid)
-    distance, matching = ref.gene_distance(innovation[structure], valid[structure], slot_column[structure],
-                                           config)
-    candidate = distance < threshold
-    if config.compatibility_weight_coefficient == 0:
-        return np.where(candidate.any(axis=1), np.argmax(candidate, axis=1), -1)[structure_of]
+    pair_structure, pair_ref, pair_part, pair_matching = ref.candidates(
+        innovation[structure], valid[structure], slot_column[structure], threshold, config)
+    if config.compatibility_weight_coefficient == 0:  # the first candidate of each gene set
+        firsts = np.flatnonzero(np.diff(pair_structure, prepend=-1))
+        first_ref = np.full(structure.size, -1, np.int64)
+        first_ref[pair_structure[firsts]] = pair_ref[firsts]
+        return first_ref[structure_of]
     found = np.full(valid.shape[0], -1, np.int64)
     # Candidate references of each gene set, in reference order; each genome walks its set's list.
-    pair_structure, pair_ref = np.nonzero(candidate)
     per_structure = np.bincount(pair_structure, minlength=structure.size)
     first_pair = (np.cumsum(per_structure) - per_structure)[structure_of]
     remaining = per_structure[structure_of]
@@ -162,9 +204,9 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
         take = np.minimum(per_round, remaining[active] - done[active])
         genome = np.repeat(active, take)
         pair = first_pair[genome] + done[genome] + group_ranks(take)
-        ref_index, s = pair_ref[pair], pair_structure[pair]
-        total = distance[s, ref_index] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
-            weight, slot_column, genome, ref_index, matching[s, ref_index])
+        ref_index = pair_ref[pair]
+        total = pair_part[pair] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
+            weight, slot_column, genome, ref_index, pair_matching[pair])
         close = np.flatnonzero(total < threshold)
         firsts = close[np.r_[True, genome[close][1:] != genome[close][:-1]]] if close.size else close
         found[genome[firsts]] = ref_index[firsts]
@@ -172,6 +214,21 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
         active = active[(found[active] < 0) & (done[active] < remaining[active])]
         per_round *= 2
     return found
+
+
+def _below_counts(c2: float, divisor: np.ndarray, threshold: float, top: int) -> np.ndarray:
+    """For each divisor N, how many of E + D = 0, 1, ..., top have (E + D) c2 / N below ``threshold``: a
+    prefix, as the float64 part never decreases with E + D for c2 >= 0."""
+    if c2 == 0:
+        return np.full(divisor.shape, top + 1, np.int64)
+    below = lambda e: (e.astype(np.float64) * c2) / divisor < threshold  # noqa: E731
+    count = np.clip(np.floor(threshold * divisor / c2), 0, top + 1).astype(np.int64)  # the exact count +- 1
+    while True:
+        fewer = (count > 0) & ~below(count - 1)
+        more = (count <= top) & below(count)
+        if not (fewer.any() or more.any()):
+            return count
+        count += more.astype(np.int64) - fewer.astype(np.int64)
 
 
 def _distinct_gene_sets(innovation: np.ndarray, valid: np.ndarray):
@@ -251,10 +308,10 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
     while remaining.size:
         block = remaining[:_FOUNDER_BLOCK]
         among = compatibility(pop.take(block), pop.take(block), config) < threshold
-        new_founders = []
+        founds = np.zeros(block.size, bool)
         for j in range(block.size):
-            if not any(among[j, f] for f in new_founders):
-                new_founders.append(j)
+            founds[j] = not np.any(among[j, :j] & founds[:j])
+        new_founders = np.flatnonzero(founds)
         joined = first_within(pop, remaining, _Reference(pop, block[new_founders]), threshold, config)
         member[remaining] = np.where(joined >= 0, species.count + len(founders) + joined, -1)
         founders.extend(block[new_founders])

@@ -74,6 +74,42 @@ def test_distance_of_genomes_with_hundreds_of_genes_matches_reference(normalize_
     assert np.allclose(d, reference, atol=1e-6)
 
 
+
+def first_within_by_the_matrix(pop, reps, threshold, c):
+    """Plain-Python speciation over the whole distance matrix: each genome joins the first representative
+    within the threshold, else the first earlier founder within it, else founds a species."""
+    to_reps, among = compatibility(pop, reps, c), compatibility(pop, pop, c)
+    member, founders = [], []
+    for i in range(pop.size):
+        within = [j for j in range(reps.size) if to_reps[i, j] < threshold]
+        within += [reps.size + f for f, g in enumerate(founders) if among[i, g] < threshold]
+        if not within:
+            founders.append(i)
+            within = [reps.size + len(founders) - 1]
+        member.append(within[0])
+    return np.array(member)
+
+
+@pytest.mark.parametrize("changes", [{}, {"compatibility_normalize_min_genes": 0},
+                                     {"compatibility_excess_coefficient": 1.3},
+                                     {"compatibility_weight_coefficient": 0.0},
+                                     {"compatibility_disjoint_coefficient": 0.0}])
+def test_speciation_of_an_evolved_population_equals_the_plain_first_within_rule(changes):
+    # Hundreds of genomes, many of them close to the threshold: the candidate bounds on the integer gene
+    # counts must agree with the float distances pair by pair.
+    c = CONFIG.replace(pop_size=300, node_add_prob=0.2, conn_add_prob=0.3, **changes)
+    pop = evolved(c, 5, 15)
+    reps = pop.take(np.arange(0, 300, 7))
+    for threshold in (0.6, 1.5, 3.0):
+        species = SpeciesSet(ids=np.arange(reps.size), created=np.zeros(reps.size, np.int64),
+                             last_improved=np.zeros(reps.size, np.int64), best_fitness=np.zeros(reps.size),
+                             representatives=reps, next_id=reps.size)
+        member, result = speciate(pop, species, threshold, c, np.random.default_rng(0), generation=15)
+        expected = first_within_by_the_matrix(pop, reps, threshold, c)
+        _, renumbered = np.unique(expected, return_inverse=True)  # species without members disappear
+        assert np.array_equal(member, renumbered), threshold
+        assert result.count == len(np.unique(expected))
+
 def weight_genomes(values):
     """Genomes with the same topology whose weights all equal ``values[i]``: distance = c3 |v_i - v_j|."""
     pop = minimal_population(len(values), 2, 1, True, 4, 4)
