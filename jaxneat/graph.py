@@ -63,9 +63,17 @@ def longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_
     P, N = base.shape
     base = base.astype(np.int64).ravel()
     depth = base.copy()
+    # Edges grouped by target once; a sweep is then one gather and one reduceat (much cheaper than
+    # np.maximum.at).
+    order = np.argsort(dst, kind="stable")
+    by_target_src = src[order]
+    first = np.flatnonzero(np.diff(dst[order], prepend=-1)) if dst.size else np.zeros(0, np.int64)
+    target = dst[order][first]
+    base_at_target = base[target]
     for _ in range(N + 1):
         new = base.copy()
-        np.maximum.at(new, dst, depth[src] + 1)
+        if first.size:
+            new[target] = np.maximum(base_at_target, np.maximum.reduceat(depth[by_target_src] + 1, first))
         if np.array_equal(new, depth):
             return depth.reshape(P, N)
         depth = new

@@ -42,7 +42,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxneat.activations import ACTIVATION_FUNCTIONS, ACTIVATION_NAMES, activation_index
-from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population, next_pow2
+from jaxneat.arrays import used_width
+from jaxneat.genome import CONN_FIELDS, NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population, next_pow2
 from jaxneat.graph import longest_paths
 
 __all__ = ["ListSizes", "Networks", "compile_networks", "default_depth_capacity",
@@ -184,8 +185,9 @@ def fixed_layout(population: Population) -> tuple[int, int, int]:
     return n_in, n_bias, n_out
 
 
-def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Node slots (P, C) of the in and out node of every active connection (0 elsewhere)."""
+def _connection_slots(population: Population, active: np.ndarray):
+    """Node slots (P, C) of the in and out node of every active connection (0 elsewhere), and the active
+    connections (genome, slot) with their in and out node slots."""
     P, N = population.node_id.shape
     ids = population.node_id.astype(np.int64)
     valid = population.node_valid
@@ -213,10 +215,10 @@ def _connection_slots(population: Population, active: np.ndarray) -> tuple[np.nd
             i = np.flatnonzero(missing)[0]
             raise ValueError(f"genome {a_p[i]}: connection slot {a_c[i]} ({name}) refers to node id {node[i]}, "
                              "which is not a valid node of that genome")
-        slot = np.zeros((P, population.conn_capacity), np.int64)
-        slot[a_p, a_c] = v_n[order[pos]]
-        slots.append(slot)
-    return slots[0], slots[1]
+        slots.append(v_n[order[pos]])
+    in_slot, out_slot = (np.zeros((P, population.conn_capacity), np.int64) for _ in range(2))
+    in_slot[a_p, a_c], out_slot[a_p, a_c] = slots
+    return in_slot, out_slot, (a_p, a_c, *slots)
 
 
 def resolve_activations(population: Population, fed: np.ndarray,
@@ -250,13 +252,12 @@ def _topology(population: Population, fed: np.ndarray, n_src: int):
     """Enabled valid connections (P, C), their in/out node slots, and every node's depth (P, N)."""
     P, N = population.node_id.shape
     active = population.conn_valid & population.conn_enabled
-    in_slot, out_slot = _connection_slots(population, active)
+    in_slot, out_slot, (a_p, _, a_in, a_out) = _connection_slots(population, active)
     into_source = active & (out_slot < n_src)
     if into_source.any():
         p, c = np.argwhere(into_source)[0]
         raise ValueError(f"genome {p}: enabled connection slot {c} ends in an input or bias node")
-    a_p, a_c = np.nonzero(active)
-    depth = longest_paths(fed, a_p * N + in_slot[a_p, a_c], a_p * N + out_slot[a_p, a_c], a_p)
+    depth = longest_paths(fed, a_p * N + a_in, a_p * N + a_out, a_p)
     return active, in_slot, out_slot, depth
 
 
@@ -303,9 +304,14 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     """
     P, N = population.node_id.shape
     C = population.conn_in.shape[1]
+    full = population
+    # The analysis runs on the connection slots in use (a view): the capacity's empty tail costs no work.
+    used = max(used_width(population.conn_valid), 1)
+    population = dataclasses.replace(population, **{name: getattr(population, name)[:, :used]
+                                                    for name in CONN_FIELDS})
     n_in, n_bias, n_out = layout = fixed_layout(population)
     n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
-    reserve = reserved_sizes(population, depth_capacity, layout)
+    reserve = reserved_sizes(full, depth_capacity, layout)
     fed = _fed(population)
     activations_used = resolve_activations(population, fed, activations)
 
@@ -344,32 +350,38 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     node_pool[in_order(l_level, l_p, l_slot)] = sizes.sources + np.arange(len(l_p))
     node_level = np.full((P, N), -1, np.int64)
     node_level[l_p, l_slot] = l_level
-    conn_level_entry = np.full((P, C), -1, np.int64)
+    conn_level_entry = np.full((P, used), -1, np.int64)
     conn_level_entry[in_order(node_pool[v_p, v_dst], v_p, v_c)] = np.arange(len(v_p))
-    conn_final_entry = np.full((P, C), -1, np.int64)
+    conn_final_entry = np.full((P, used), -1, np.int64)
     conn_final_entry[in_order(f_p * N + out_slot[f_p, f_c], f_p, f_c)] = np.arange(len(f_p))
     genome_levels = np.zeros(P, np.int64)
     np.maximum.at(genome_levels, l_p, l_level + 1)
 
+    def conn_array(values, empty):
+        """(P, C) device array of per-slot ``values`` (P, used); ``empty`` in the slots past those in use."""
+        out = np.full((P, C), empty, np.int32 if values.dtype.kind in "iu" else values.dtype)
+        out[:, :used] = values
+        return out
+
     position = lambda slot: slot - n_src
     conn_in_gemm = active & (in_slot < n_src)
     arrays = dict(
-        conn_weight=population.conn_weight.astype(np.float32),
+        conn_weight=full.conn_weight.astype(np.float32),
         node_bias=population.node_bias.astype(np.float32),
         node_response=population.node_response.astype(np.float32),
-        conn_row=np.where(conn_in_gemm, in_slot, 0),
-        conn_col=np.where(active, position(out_slot), 0),
-        conn_in_gemm=conn_in_gemm,
-        conn_src=np.where(inner, position(in_slot), 0),
-        conn_inner=inner,
+        conn_row=conn_array(np.where(conn_in_gemm, in_slot, 0), 0),
+        conn_col=conn_array(np.where(active, position(out_slot), 0), 0),
+        conn_in_gemm=conn_array(conn_in_gemm, False),
+        conn_src=conn_array(np.where(inner, position(in_slot), 0), 0),
+        conn_inner=conn_array(inner, False),
         node_mask=fed[:, n_src:],
         node_act=population.node_activation[:, n_src:],
         depth=depth.max(axis=1, initial=1),
         levels=genome_levels,
         node_pool=node_pool[:, n_src:],
         node_level=node_level[:, n_src:],
-        conn_level_entry=conn_level_entry,
-        conn_final_entry=conn_final_entry,
+        conn_level_entry=conn_array(conn_level_entry, -1),
+        conn_final_entry=conn_array(conn_final_entry, -1),
     )
     # Host arrays: the jitted call that takes them transfers them in its C++ dispatch, several times faster
     # than a jax.device_put of the sixteen arrays here.
