@@ -46,11 +46,18 @@ def unique(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     values = np.asarray(values).reshape(-1)
     order = np.argsort(values, kind="stable")
     ordered = values[order]
-    first = np.ones(ordered.size, bool)
-    first[1:] = ordered[1:] != ordered[:-1]
+    first = run_starts(ordered)
     inverse = np.empty(values.size, np.int64)
     inverse[order] = np.cumsum(first) - 1
     return ordered[first], inverse
+
+
+def run_starts(values: np.ndarray) -> np.ndarray:
+    """Mask of the elements of ``values`` (1-D) that start a run of equal values: the first, and each that
+    differs from the one before."""
+    first = np.ones(values.size, bool)
+    first[1:] = values[1:] != values[:-1]
+    return first
 
 
 def group_ranks(counts: np.ndarray) -> np.ndarray:

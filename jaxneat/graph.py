@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxneat.arrays import lookup
+from jaxneat.arrays import lookup, run_starts
 
 
 def node_slots(node_id: np.ndarray, node_valid: np.ndarray, ids: np.ndarray):
@@ -66,14 +66,13 @@ def longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_
     # Edges grouped by target once; a sweep is then one gather and one reduceat (much cheaper than
     # np.maximum.at).
     order = np.argsort(dst, kind="stable")
-    by_target_src = src[order]
-    first = np.flatnonzero(np.diff(dst[order], prepend=-1)) if dst.size else np.zeros(0, np.int64)
-    target = dst[order][first]
+    by_target_src, by_target_dst = src[order], dst[order]
+    first = np.flatnonzero(run_starts(by_target_dst))
+    target = by_target_dst[first]
     base_at_target = base[target]
     for _ in range(N + 1):
         new = base.copy()
-        if first.size:
-            new[target] = np.maximum(base_at_target, np.maximum.reduceat(depth[by_target_src] + 1, first))
+        new[target] = np.maximum(base_at_target, np.maximum.reduceat(depth[by_target_src] + 1, first))
         if np.array_equal(new, depth):
             return depth.reshape(P, N)
         depth = new

@@ -17,7 +17,7 @@ import dataclasses
 
 import numpy as np
 
-from jaxneat.arrays import group_ranks, unique
+from jaxneat.arrays import group_ranks, run_starts, unique
 from jaxneat.config import NEATConfig
 from jaxneat.genome import Population
 
@@ -78,11 +78,9 @@ class _Reference:
         part *= c2
         if c1 != c2:  # c1 E + c2 D = c2 (E + D) + (c1 - c2) E
             part += (c1 - c2) * self.excess(innovation, valid, count)
-        if max(count.max(initial=0), self.count.max(initial=0)) < config.compatibility_normalize_min_genes:
-            return part, matching  # N = 1 for every pair
-        larger = np.maximum(count[:, None], self.count[None, :])
-        larger[larger < max(config.compatibility_normalize_min_genes, 1)] = 1  # and N >= 1
-        part /= larger
+        divisor = _normaliser(int(max(count.max(initial=0), self.count.max(initial=0))), config)
+        if divisor is not None:
+            part /= divisor[np.maximum(count[:, None], self.count[None, :])]
         return part, matching
 
     def candidates(self, innovation, valid, slot_column, threshold, config):
@@ -106,18 +104,15 @@ class _Reference:
         differing = count.astype(small)[:, None] + self.count.astype(small)[None, :]
         differing -= matching
         differing -= matching  # E + D
-        normalised = most >= config.compatibility_normalize_min_genes
-        genes = np.arange(most + 1)
-        # N of a pair: the larger gene count, 1 below compatibility_normalize_min_genes (and N >= 1)
-        divisor = np.where(genes < max(config.compatibility_normalize_min_genes, 1), 1, genes) if normalised \
-            else np.ones_like(genes)
-        # bound[n]: the candidates' E + D are below it when N = divisor[n]. It never decreases with n, so
-        # the bound at the larger count of a pair is the larger of the two counts' bounds.
-        bound = _below_counts(c2, divisor, threshold, 2 * most).astype(small)
+        divisor = _normaliser(most, config)
+        # bound[n]: the candidates' E + D are below it when the larger gene count is n. It never decreases
+        # with n, so the bound at the larger count of a pair is the larger of the two counts' bounds.
+        bound = _below_counts(c2, np.ones(most + 1, np.int64) if divisor is None else divisor, threshold,
+                              2 * most).astype(small)
         genome, ref = np.nonzero(differing < np.maximum(bound[count][:, None], bound[self.count][None, :]))
         part = differing[genome, ref].astype(np.float64)
         part *= c2
-        if normalised:
+        if divisor is not None:
             part /= divisor[np.maximum(count[genome], self.count[ref])]
         return genome, ref, part, matching[genome, ref].astype(np.int32)
 
@@ -188,7 +183,7 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
     pair_structure, pair_ref, pair_part, pair_matching = ref.candidates(
         innovation[structure], valid[structure], slot_column[structure], threshold, config)
     if config.compatibility_weight_coefficient == 0:  # the first candidate of each gene set
-        firsts = np.flatnonzero(np.diff(pair_structure, prepend=-1))
+        firsts = np.flatnonzero(run_starts(pair_structure))
         first_ref = np.full(structure.size, -1, np.int64)
         first_ref[pair_structure[firsts]] = pair_ref[firsts]
         return first_ref[structure_of]
@@ -208,12 +203,21 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
         total = pair_part[pair] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
             weight, slot_column, genome, ref_index, pair_matching[pair])
         close = np.flatnonzero(total < threshold)
-        firsts = close[np.r_[True, genome[close][1:] != genome[close][:-1]]] if close.size else close
+        firsts = close[run_starts(genome[close])]
         found[genome[firsts]] = ref_index[firsts]
         done[active] += take
         active = active[(found[active] < 0) & (done[active] < remaining[active])]
         per_round *= 2
     return found
+
+
+def _normaliser(most: int, config: NEATConfig) -> np.ndarray | None:
+    """N for each larger gene count 0 .. ``most`` of a pair: the count, and 1 below
+    ``compatibility_normalize_min_genes`` (N >= 1); None when N = 1 for every pair (no count reaches it)."""
+    if most < config.compatibility_normalize_min_genes:
+        return None
+    genes = np.arange(most + 1)
+    return np.where(genes < max(config.compatibility_normalize_min_genes, 1), 1, genes)
 
 
 def _below_counts(c2: float, divisor: np.ndarray, threshold: float, top: int) -> np.ndarray:

@@ -4,7 +4,7 @@ lookups, the used width of a padded array."""
 import numpy as np
 import pytest
 
-from jaxneat.arrays import group_ranks, lookup, rank_in_groups, unique, used_width
+from jaxneat.arrays import group_ranks, lookup, rank_in_groups, run_starts, unique, used_width
 
 
 def test_group_ranks_count_up_within_each_group():
@@ -26,6 +26,15 @@ def test_rank_in_groups_is_the_position_in_the_sorted_group(seed):
     assert rank_in_groups(group, key).tolist() == expected.tolist()
     by_position = rank_in_groups(group)
     assert all(by_position[i] == np.sum(group[:i] == group[i]) for i in range(30))
+
+
+
+def test_run_starts_mark_the_first_element_of_each_run():
+    rng = np.random.default_rng(4)
+    for size in (0, 1, 2, 50):
+        values = np.sort(rng.integers(0, 6, size))
+        expected = [i == 0 or values[i] != values[i - 1] for i in range(size)]
+        assert run_starts(values).tolist() == expected
 
 
 def test_unique_matches_numpy():
