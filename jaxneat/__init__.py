@@ -5,13 +5,15 @@
     nets = neat.networks(state)               # device arrays of every genome
     state, info = neat.tell(state, fitness)   # fitness: (P,) array, maximised
     y = evaluate_genome(neat.best(state), x)  # one genome: x (batch, I) -> (batch, O)
+
+Drawing a genome needs matplotlib, which ``import jaxneat`` does not load (about a second):
+``from jaxneat.draw import draw``.
 """
 
 from jaxneat.activations import ACTIVATION_NAMES, activation_index
 from jaxneat.batch import BatchNetworks, NEATBatch
 from jaxneat.checkpoint import load_checkpoint, save_checkpoint
 from jaxneat.config import PRESETS, ConfigError, NEATConfig
-from jaxneat.draw import draw
 from jaxneat.envs import episode_returns, evaluate_episodes, scaled_action
 from jaxneat.evaluate import evaluate_genome, genome_network
 from jaxneat.genome import (
@@ -35,7 +37,6 @@ __all__ = [
     "BatchNetworks", "NEATBatch",
     "load_checkpoint", "save_checkpoint",
     "PRESETS", "ConfigError", "NEATConfig",
-    "draw",
     "episode_returns", "evaluate_episodes", "scaled_action",
     "evaluate_genome", "genome_network",
     "NODE_BIAS", "NODE_HIDDEN", "NODE_INPUT", "NODE_OUTPUT", "Genome", "Population", "concatenate", "validate",

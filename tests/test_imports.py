@@ -1,9 +1,12 @@
 """The import graph of jaxarm, jaxneat and experiments, read from the source with `ast` (nothing is imported):
 no cycle, function-level imports counted, and a function-level import only for an optional dependency that is
-imported on use on purpose (so a missing one fails only the feature that needs it)."""
+imported on use on purpose (so a missing one fails only the feature that needs it). And what importing the
+libraries loads, in a fresh interpreter."""
 
 import ast
 import pathlib
+import subprocess
+import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGES = ("jaxarm", "jaxneat", "experiments")
@@ -101,3 +104,12 @@ def test_function_level_imports_are_only_of_optional_dependencies():
     _, lazy = graph()
     wrong = [f"{where}: {target}" for where, target in lazy if target.split(".")[0] not in LAZY_ALLOWED]
     assert not wrong, "function-level imports:\n" + "\n".join(wrong)
+
+
+def test_importing_the_libraries_does_not_load_matplotlib():
+    """matplotlib takes about a second to import: only the drawing modules (`jaxneat.draw`, `jaxarm.plot`)
+    load it, not `import jaxneat` or `import jaxarm` (a fresh interpreter, so nothing is imported before)."""
+    code = "import sys, jaxarm, jaxneat; print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))"
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "[]"

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from jaxneat import (
-    NEAT, ConfigError, Genome, NEATConfig, Population, compile_recurrent, draw, genome_to_dict, load_genome,
+    NEAT, ConfigError, Genome, NEATConfig, Population, compile_recurrent, genome_to_dict, load_genome,
     recurrent_state, recurrent_step, recurrent_step_one, save_genome, validate,
 )
 from jaxneat.activations import ACTIVATION_NAMES, activation_index
+from jaxneat.draw import draw
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT
 from test_network import REFERENCE_ACTIVATIONS
 
