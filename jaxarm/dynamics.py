@@ -322,8 +322,8 @@ def step(p, state, excitation, dt=None):
 
 
 # Reverse mode through a scan of physics steps recomputes each step from its start state instead of stacking
-# the step's hundreds of scalar intermediates for every substep: about 3x faster gradients of a rollout and a
-# third less compile time. Without differentiation it is the plain step.
+# the step's hundreds of scalar intermediates for every substep: a smaller program (a rollout's gradient
+# compiles in about a quarter less time) and less memory. Without differentiation it is the plain step.
 _checkpointed_step = jax.checkpoint(_step)
 
 
