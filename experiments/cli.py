@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
-from experiments import compile_cache, runfolder, runner, seeds, table1
+from experiments import compile_cache, cpu_devices, runfolder, runner, seeds, table1
 from experiments import config as experiment_config
 from experiments.reach_experiment import AA_SOURCES, PA_SOURCES
 from experiments.runfolder import RunError
@@ -317,6 +317,7 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     compile_cache.configure(args)
+    cpu_devices.configure()
     try:
         return args.run(args)
     except (ConfigError, UsageError, RunError, SharesIncomplete) as error:

@@ -22,7 +22,9 @@ program as without memories.
 
 `run_reaches` runs n targets at once (vmap over targets, one `lax.scan` over steps, one compilation per
 shape and policy structure); `run_reaches_population` also maps over a population of policy parameters
-(e.g. every genome of a NEAT generation), so a closed-loop fitness of a whole population is one call.
+(e.g. every genome of a NEAT generation), so a closed-loop fitness of a whole population is one call, which
+may split the population over several devices. `as_one_program` lets several controller pairs share one
+compiled loop (the evaluation of many combinations).
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
 import jaxarm
 from experiments.features import AngleActivationFeatures, PositionAngleFeatures
@@ -43,6 +47,7 @@ from jaxneat.recurrent import RecurrentNetworks, recurrent_step_one
 
 DEFAULT_EPSILON_M = 0.002  # MSAP stop radius (docs/reach_design.md): no rotation is commanded inside it
 DEFAULT_STEPS = 60  # control steps of a reach (3 s at 50 ms)
+POPULATION_AXIS = "population"  # the mesh axis of a population split over devices
 
 
 class Observation(NamedTuple):
@@ -203,6 +208,59 @@ def run_reaches(p, position_angle: Policy, angle_activation: Policy, start_state
     return _run(p, position_angle, angle_activation, start, targets, steps, jnp.asarray(epsilon_m, p.dtype))
 
 
+def _switch_memory(branches, params):
+    _, members = params
+    return tuple(None if memory is None else memory(config, member)
+                 for (_, config, memory), member in zip(branches, members))
+
+
+def _switch_apply(branches, params, memory, obs, *args):
+    """Branch `index` of the stages `branches` ((apply, config, memory) each): its output, and the memories
+    with its own stepped (a stateless policy's memory is None)."""
+    index, members = params
+    dtype = obs.theta.dtype
+
+    def branch(k):
+        apply, config, stateful = branches[k]
+
+        def run(memories):
+            if stateful is None:
+                return memories, jnp.asarray(apply(config, members[k], obs, *args), dtype)
+            own, out = apply(config, members[k], memories[k], obs, *args)
+            return memories[:k] + (own,) + memories[k + 1:], jnp.asarray(out, dtype)
+
+        return run
+
+    return jax.lax.switch(index, [branch(k) for k in range(len(branches))], memory)
+
+
+def _switch(policies: list[Policy], index: int) -> Policy:
+    """One stage that runs `policies[index]`, with `index` a traced parameter: every index is the same
+    program. Stateful if one of `policies` is."""
+    branches = tuple((policy.apply, policy.config, policy.memory) for policy in policies)
+    stateful = any(memory is not None for _, _, memory in branches)
+    params = (jnp.asarray(index, jnp.int32), tuple(policy.params for policy in policies))
+    if stateful:
+        return Policy(_switch_apply, branches, params, memory=_switch_memory)
+    return Policy(_stateless_switch, branches, params)
+
+
+def _stateless_switch(branches, params, obs, *args):
+    return _switch_apply(branches, params, (None,) * len(branches), obs, *args)[1]
+
+
+def as_one_program(pairs: list[tuple[Policy, Policy]]) -> list[tuple[Policy, Policy]]:
+    """The (position_angle, angle_activation) `pairs` as pairs that `run_reaches` compiles once for all: the
+    distinct stages (by identity) become the branches of one stage each (`jax.lax.switch` on a traced index),
+    so the new pairs differ only in parameters. A pair runs only its own branches; outputs agree with the
+    original pair's to float rounding (another program)."""
+    def shared(stages):
+        distinct = list({id(stage): stage for stage in stages}.values())
+        return [_switch(distinct, next(k for k, d in enumerate(distinct) if d is stage)) for stage in stages]
+
+    return list(zip(shared([pa for pa, _ in pairs]), shared([aa for _, aa in pairs])))
+
+
 @functools.partial(jax.jit, static_argnames=("steps", "axes"))
 def _run_population(p, position_angle, angle_activation, start, targets, steps, epsilon_m, axes):
     def one(pa_params, aa_params):
@@ -214,13 +272,61 @@ def _run_population(p, position_angle, angle_activation, start, targets, steps, 
     return jax.vmap(one, in_axes=axes, out_axes=1)(position_angle.params, angle_activation.params)
 
 
+def _prefix_map(fn, axes, params):
+    """fn(axis, subtree) over the subtrees of `params` that the vmap in_axes prefix `axes` selects."""
+    return jax.tree.map(fn, axes, params, is_leaf=lambda node: node is None)
+
+
+@functools.partial(jax.jit, static_argnames=("steps", "axes", "mesh"))
+def _run_population_sharded(p, position_angle, angle_activation, start, targets, steps, epsilon_m, axes, mesh):
+    """`_run_population` with the population axis split over `mesh`'s devices: every device runs its own
+    members (`jax.shard_map`); the members are independent, so nothing is exchanged."""
+    split, whole = PartitionSpec(POPULATION_AXIS), PartitionSpec()
+    spec = lambda axis, subtree: jax.tree.map(lambda _: split if axis == 0 else whole, subtree)
+
+    def shard(pa_params, aa_params, p, start, targets, epsilon_m):
+        pa = dataclasses.replace(position_angle, params=pa_params)
+        aa = dataclasses.replace(angle_activation, params=aa_params)
+        return _run_population(p, pa, aa, start, targets, steps, epsilon_m, axes)
+
+    params = (position_angle.params, angle_activation.params)
+    in_specs = (*(_prefix_map(spec, axis, tree) for axis, tree in zip(axes, params)), whole, whole, whole, whole)
+    mapped = jax.shard_map(shard, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec(None, POPULATION_AXIS),
+                           check_vma=False)
+    return mapped(*params, p, start, targets, epsilon_m)
+
+
+def _population_size(axes, params) -> int:
+    """The leading size P of every population leaf of the stages' `params` (a ValueError unless one)."""
+    sizes = set(jax.tree.leaves([_prefix_map(lambda a, sub: [jnp.shape(x)[0] for x in jax.tree.leaves(sub)]
+                                             if a == 0 else [], axis, tree)
+                                 for axis, tree in zip(axes, params)]))
+    if len(sizes) != 1:
+        raise ValueError(f"the population's parameters must share one leading size, got {sorted(sizes)}")
+    return sizes.pop()
+
+
+def _padded(axes, params, size: int):
+    """The stages' `params` with every population leaf extended to `size` members by copies of member 0."""
+    def pad(leaf):
+        xp = np if isinstance(leaf, np.ndarray) else jnp
+        return xp.concatenate([leaf, xp.repeat(leaf[:1], size - leaf.shape[0], axis=0)])
+
+    return tuple(_prefix_map(lambda a, sub: jax.tree.map(pad, sub) if a == 0 else sub, axis, tree)
+                 for axis, tree in zip(axes, params))
+
+
 def run_reaches_population(p, position_angle: Policy, angle_activation: Policy, start_state, targets,
                            steps: int = DEFAULT_STEPS, epsilon_m: float = DEFAULT_EPSILON_M,
-                           population: str = "angle_activation") -> Trajectory:
+                           population: str = "angle_activation", devices=None) -> Trajectory:
     """`run_reaches` for every member of a population of policies: fields (steps, P, n, ...).
 
     population: which stage's `params` carry the leading population axis P: "position_angle",
     "angle_activation" or "both" (then both have the same P). Every member runs all n targets.
+    devices: None (one device, where JAX puts the computation) or a sequence of devices to split the
+    population over (padded with copies of its first member to a multiple of their number; one program per
+    device, run side by side). The members are independent, so the split changes no member's result beyond
+    float rounding (another program). On a CPU, `jax_num_cpu_devices` makes one device per core.
     """
     choices = {"position_angle": (True, False), "angle_activation": (False, True), "both": (True, True)}
     if population not in choices:
@@ -228,8 +334,16 @@ def run_reaches_population(p, position_angle: Policy, angle_activation: Policy, 
     start, targets = _check(p, start_state, targets, steps, epsilon_m)
     axes = tuple(policy.population_axes if batched else None
                  for policy, batched in zip((position_angle, angle_activation), choices[population]))
-    return _run_population(p, position_angle, angle_activation, start, targets, steps,
-                           jnp.asarray(epsilon_m, p.dtype), axes)
+    epsilon_m = jnp.asarray(epsilon_m, p.dtype)
+    if devices is None or len(devices) == 1:
+        return _run_population(p, position_angle, angle_activation, start, targets, steps, epsilon_m, axes)
+    params = (position_angle.params, angle_activation.params)
+    size = _population_size(axes, params)
+    padded = _padded(axes, params, -(-size // len(devices)) * len(devices))
+    traj = _run_population_sharded(p, dataclasses.replace(position_angle, params=padded[0]),
+                                   dataclasses.replace(angle_activation, params=padded[1]), start, targets, steps,
+                                   epsilon_m, axes, Mesh(np.array(devices), (POPULATION_AXIS,)))
+    return jax.tree.map(lambda field: field[:, :size], traj)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -418,9 +418,10 @@ def figure_target(p, config):
 
 
 def evaluate(rf: RunFolder, config, p) -> dict:
-    """Closed-loop reaching of every combination from every start posture to every held-out target. The reach
-    of Figs. 8-10 (from rest at the reference posture) runs in the same batch, as its last reach, so that it
-    needs no compilation of its own; it is saved with the errors but counts in no metric."""
+    """Closed-loop reaching of every combination from every start posture to every held-out target, every
+    combination the same compiled program (`control.as_one_program`). The reach of Figs. 8-10 (from rest at
+    the reference posture) runs in the same batch, as its last reach, so that it needs no compilation of its
+    own; it is saved with the errors but counts in no metric."""
     ev = config.evaluation
     targets, starts = evaluation_targets(rf, config, p)
     n = len(targets)
@@ -429,12 +430,13 @@ def evaluate(rf: RunFolder, config, p) -> dict:
     start = jaxarm.ArmState(jnp.asarray(theta, p.dtype), jnp.zeros((len(theta), 3), p.dtype),
                             jnp.zeros((len(theta), 9), p.dtype))
     held_out = slice(0, len(all_targets) - 1)
+    parts = [combination_parts(c) for c in ev.combinations]
+    stages = {source: policy(rf.path, config, p, source) for pair in parts for source in pair}
+    pairs = control.as_one_program([(stages[pa], stages[aa]) for pa, aa in parts])
     results = {}
-    for combination in ev.combinations:
+    for combination, (pa, aa) in zip(ev.combinations, pairs):  # one compile in all: the first call's
         begin = time.perf_counter()
-        pa, aa = combination_parts(combination)
-        traj = control.run_reaches(p, policy(rf.path, config, p, pa), policy(rf.path, config, p, aa), start,
-                                   jnp.asarray(all_targets, p.dtype), ev.steps, ev.epsilon_m)
+        traj = control.run_reaches(p, pa, aa, start, jnp.asarray(all_targets, p.dtype), ev.steps, ev.epsilon_m)
         traj = type(traj)(*(np.asarray(field) for field in traj))
         figure_reach = type(traj)(*(field[:, -1] for field in traj))
         traj = type(traj)(*(field[:, held_out] for field in traj))

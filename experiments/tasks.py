@@ -188,6 +188,8 @@ class ClosedLoopTask:
     p: the arm; position_angle: the fixed Position-Angle `Policy`; features: the Angle-Activation
     network's `AngleActivationFeatures`; start_state: an ArmState for all reaches or one per reach;
     targets (R, 2) m; steps, epsilon_m: the MSAP loop; hold_steps, tolerance_m, cap_m: the cost.
+    devices: the devices the population is split over (`run_reaches_population`), by default all of
+    `jax.local_devices()` (one unless the process asked for more, as the command line does on a CPU).
     The networks may be `jaxneat.recurrent.RecurrentNetworks` (a recurrent config): their node values are
     then carried through the control steps of every reach (`experiments.control.network_policy`).
     """
@@ -203,18 +205,21 @@ class ClosedLoopTask:
         return cls(p, position_angle, features, start, dataset.targets, **kwargs)
 
     def __init__(self, p, position_angle, features, start_state, targets, steps=CLOSED_LOOP_STEPS,
-                 epsilon_m=DEFAULT_EPSILON_M, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M, cap_m=CAP_M):
+                 epsilon_m=DEFAULT_EPSILON_M, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M, cap_m=CAP_M,
+                 devices=None):
         if not 1 <= hold_steps <= steps:
             raise ValueError(f"hold_steps must be in [1, steps={steps}], got {hold_steps}")
         self.p, self.position_angle, self.features = p, position_angle, features
         self.start_state, self.targets = start_state, jnp.asarray(targets, p.dtype)
         self.steps, self.epsilon_m = steps, epsilon_m
         self.hold_steps, self.tolerance_m, self.cap_m = hold_steps, tolerance_m, cap_m
+        self.devices = tuple(jax.local_devices() if devices is None else devices)
         self.components = {}
 
     def evaluate(self, nets) -> FitnessResult:
         traj = run_reaches_population(self.p, self.position_angle, network_policy(nets, self.features, self.p),
-                                      self.start_state, self.targets, self.steps, self.epsilon_m)
+                                      self.start_state, self.targets, self.steps, self.epsilon_m,
+                                      devices=self.devices)
         cost, nonfinite = closed_loop_cost(traj.error_m, self.hold_steps, self.tolerance_m, self.cap_m)
         held = jnp.all(traj.error_m[-self.hold_steps:] < self.tolerance_m, axis=0)
         cost, nonfinite, held, final = jax.device_get((cost, nonfinite, held, traj.error_m[-1]))

@@ -3,15 +3,23 @@
 Every test uses the same two policy functions and shapes, so the loop compiles once (plus once for the
 population version)."""
 
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxarm
-from experiments import control
+from experiments import control, cpu_devices
 from jaxneat import recurrent_step_one
 
+ROOT = pathlib.Path(__file__).resolve().parent.parent
 P = jaxarm.default_params()
 STEPS = 4
 rollout_jit = jax.jit(jaxarm.rollout)  # an eager rollout would compile its scan at every call
@@ -181,3 +189,73 @@ def test_recurrent_policy_carries_its_memory_through_the_loop():
 
 
 # Input/output scaling of the network policies (experiments.features)
+
+
+def toward_target(config, params, obs):
+    """A second Position-Angle function: a rotation proportional to the target's offset."""
+    return params * jnp.stack([obs.target_rel[0], obs.target_rel[1], obs.target_rel[0]])
+
+
+def test_pairs_as_one_program_compile_once_and_match_their_own_programs():
+    pa, aa = policies(base=0.02)
+    other_pa = control.Policy(toward_target, None, jnp.asarray(0.5, P.dtype))
+    nets, f = recurrent_angle_activation(1)
+    recurrent = control.network_policy(jax.tree.map(lambda a: a[0], nets), f, P)  # a stateful branch
+    pairs = [(pa, aa), (other_pa, aa), (pa, recurrent), (other_pa, recurrent)]
+    start = jaxarm.rest_state(P)
+    compiled = control._run._cache_size()
+    shared = [control.run_reaches(P, a, b, start, TARGETS, steps=STEPS) for a, b in control.as_one_program(pairs)]
+    assert control._run._cache_size() == compiled + 1
+    for (a, b), traj in zip(pairs, shared):
+        own = control.run_reaches(P, a, b, start, TARGETS, steps=STEPS)
+        # another program of the same float32 arithmetic: the tolerances of the tests above
+        np.testing.assert_allclose(traj.dtheta, own.dtheta, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(traj.excitation, own.excitation, rtol=0, atol=2e-6)
+        np.testing.assert_allclose(traj.theta, own.theta, rtol=0, atol=1e-6)
+    # the pairs really differ: each ran its own branches
+    assert np.abs(np.asarray(shared[0].dtheta) - np.asarray(shared[1].dtheta)).max() > 1e-3
+    assert np.abs(np.asarray(shared[0].excitation) - np.asarray(shared[2].excitation)).max() > 1e-3
+
+
+SPLIT_POPULATION = textwrap.dedent("""
+    import json, sys
+    import jax
+    jax.config.update("jax_num_cpu_devices", 3)
+    import jax.numpy as jnp, numpy as np
+    sys.path.insert(0, "tests")
+    from test_control import P, STEPS, TARGETS, control, jaxarm, policies, scripted
+
+    levels = jnp.asarray(np.linspace(0.0, 0.2, 4 * 9).reshape(4, 9), P.dtype)  # 4 members: padded to 6
+    pa, _ = policies()
+    aa = control.Policy(scripted, None, (levels, jnp.zeros(4, P.dtype)))  # every leaf per member
+    run = lambda devices: control.run_reaches_population(P, pa, aa, jaxarm.rest_state(P), TARGETS, steps=STEPS,
+                                                         devices=devices)
+    split, whole = run(jax.devices()), run(None)
+    print(json.dumps({"devices": len(split.theta.sharding.device_set), "split": np.asarray(split.theta).tolist(),
+                      "whole": np.asarray(whole.theta).tolist()}))
+""")
+
+
+def test_a_population_split_over_devices_matches_one_device():
+    env = {key: value for key, value in os.environ.items() if key not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    done = subprocess.run([sys.executable, "-c", SPLIT_POPULATION], capture_output=True, text=True, cwd=ROOT,
+                          env={**env, "PYTHONPATH": str(ROOT)}, timeout=300)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    split, whole = np.asarray(result["split"]), np.asarray(result["whole"])
+    assert result["devices"] == 3 and split.shape == whole.shape == (STEPS, 4, 2, 3)
+    np.testing.assert_allclose(split, whole, rtol=0, atol=1e-6)  # programs of other shapes: float32 rounding
+    assert np.ptp(split[-1, :, 0, 0]) > 1e-3  # the members differ by far more
+
+
+def test_the_command_line_asks_for_one_cpu_device_per_core_unless_told():
+    probe = "from experiments import cpu_devices; n = cpu_devices.configure(); import jax; print(n, len(jax.devices()))"
+    env = {key: value for key, value in os.environ.items() if key not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    outputs = []
+    for extra in ({}, {"JAX_NUM_CPU_DEVICES": "1"}):
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT,
+                              env={**env, **extra, "PYTHONPATH": str(ROOT)}, timeout=120)
+        assert done.returncode == 0, done.stderr
+        outputs.append(done.stdout.split())
+    cores = cpu_devices.usable_cores()
+    assert outputs == [[str(cores), str(cores)], ["None", "1"]]
