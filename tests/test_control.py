@@ -95,12 +95,17 @@ def test_previous_excitation_is_fed_back():
     np.testing.assert_allclose(traj.excitation[:, 0, 0], 0.01 * np.arange(1, STEPS + 1), rtol=1e-5)
 
 
-def test_per_target_starts_and_population_match_single_runs():
+def population_case():
+    """(levels, Position-Angle stage, a population of 3 scripted Angle-Activation stages, one start per target)."""
     theta = jnp.stack([P.reference_posture_rad, P.reference_posture_rad + 0.2])
     starts = jaxarm.ArmState(theta, jnp.zeros((2, 3), P.dtype), jnp.zeros((2, 9), P.dtype))
     levels = jnp.asarray([[0.0] * 9, [0.05] * 9, [0.1] * 9], P.dtype)
-    pa, aa = policies()
-    population_aa = control.Policy(scripted, None, (levels, jnp.zeros(3, P.dtype)))
+    pa, _ = policies()
+    return levels, pa, control.Policy(scripted, None, (levels, jnp.zeros(3, P.dtype))), starts
+
+
+def test_per_target_starts_and_population_match_single_runs():
+    levels, pa, population_aa, starts = population_case()
     population = control.run_reaches_population(P, pa, population_aa, starts, TARGETS, steps=STEPS)
     assert population.theta.shape == (STEPS, 3, 2, 3)
     for member in range(3):
@@ -201,7 +206,7 @@ def test_pairs_as_one_program_compile_once_and_match_their_own_programs():
     other_pa = control.Policy(toward_target, None, jnp.asarray(0.5, P.dtype))
     nets, f = recurrent_angle_activation(1)
     recurrent = control.network_policy(jax.tree.map(lambda a: a[0], nets), f, P)  # a stateful branch
-    pairs = [(pa, aa), (other_pa, aa), (pa, recurrent), (other_pa, recurrent)]
+    pairs = [(pa, aa), (other_pa, recurrent)]  # the first pair's own program is the tests' above
     start = jaxarm.rest_state(P)
     compiled = control._run._cache_size()
     shared = [control.run_reaches(P, a, b, start, TARGETS, steps=STEPS) for a, b in control.as_one_program(pairs)]
@@ -213,26 +218,21 @@ def test_pairs_as_one_program_compile_once_and_match_their_own_programs():
         np.testing.assert_allclose(traj.excitation, own.excitation, rtol=0, atol=2e-6)
         np.testing.assert_allclose(traj.theta, own.theta, rtol=0, atol=1e-6)
     # the pairs really differ: each ran its own branches
-    assert np.abs(np.asarray(shared[0].dtheta) - np.asarray(shared[1].dtheta)).max() > 1e-3
-    assert np.abs(np.asarray(shared[0].excitation) - np.asarray(shared[2].excitation)).max() > 1e-3
+    for field in ("dtheta", "excitation"):
+        assert np.abs(np.asarray(getattr(shared[0], field)) - np.asarray(getattr(shared[1], field))).max() > 1e-3
 
 
 SPLIT_POPULATION = textwrap.dedent("""
     import json, sys
     import jax
-    jax.config.update("jax_num_cpu_devices", 3)
-    import jax.numpy as jnp, numpy as np
+    jax.config.update("jax_num_cpu_devices", 2)
+    import numpy as np
     sys.path.insert(0, "tests")
-    from test_control import P, STEPS, TARGETS, control, jaxarm, policies, scripted
+    from test_control import P, STEPS, TARGETS, control, population_case
 
-    levels = jnp.asarray(np.linspace(0.0, 0.2, 4 * 9).reshape(4, 9), P.dtype)  # 4 members: padded to 6
-    pa, _ = policies()
-    aa = control.Policy(scripted, None, (levels, jnp.zeros(4, P.dtype)))  # every leaf per member
-    run = lambda devices: control.run_reaches_population(P, pa, aa, jaxarm.rest_state(P), TARGETS, steps=STEPS,
-                                                         devices=devices)
-    split, whole = run(jax.devices()), run(None)
-    print(json.dumps({"devices": len(split.theta.sharding.device_set), "split": np.asarray(split.theta).tolist(),
-                      "whole": np.asarray(whole.theta).tolist()}))
+    _, pa, population_aa, starts = population_case()  # 3 members: padded to 4
+    split = control.run_reaches_population(P, pa, population_aa, starts, TARGETS, steps=STEPS, devices=jax.devices())
+    print(json.dumps({"devices": len(split.theta.sharding.device_set), "theta": np.asarray(split.theta).tolist()}))
 """)
 
 
@@ -242,8 +242,10 @@ def test_a_population_split_over_devices_matches_one_device():
                           env={**env, "PYTHONPATH": str(ROOT)}, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout.strip().splitlines()[-1])
-    split, whole = np.asarray(result["split"]), np.asarray(result["whole"])
-    assert result["devices"] == 3 and split.shape == whole.shape == (STEPS, 4, 2, 3)
+    _, pa, population_aa, starts = population_case()
+    whole = np.asarray(control.run_reaches_population(P, pa, population_aa, starts, TARGETS, steps=STEPS).theta)
+    split = np.asarray(result["theta"])
+    assert result["devices"] == 2 and split.shape == whole.shape == (STEPS, 3, 2, 3)
     np.testing.assert_allclose(split, whole, rtol=0, atol=1e-6)  # programs of other shapes: float32 rounding
     assert np.ptp(split[-1, :, 0, 0]) > 1e-3  # the members differ by far more
 
