@@ -213,8 +213,10 @@ def test_pairs_as_one_program_compile_once_and_match_their_own_programs():
     assert control._run._cache_size() == compiled + 1
     for (a, b), traj in zip(pairs, shared):
         own = control.run_reaches(P, a, b, start, TARGETS, steps=STEPS)
-        # another program of the same float32 arithmetic: the tolerances of the tests above
-        np.testing.assert_allclose(traj.dtheta, own.dtheta, rtol=0, atol=1e-7)
+        # another program of the same float32 arithmetic: the tolerances of the tests above; toward_target's
+        # rotation is 0.5 x the hand's offset, and a joint angle within 1e-6 rad moves the hand (links of
+        # 0.73 m in all) by < 0.73e-6 m: < 4e-7 rad, plus rounding
+        np.testing.assert_allclose(traj.dtheta, own.dtheta, rtol=0, atol=5e-7)
         np.testing.assert_allclose(traj.excitation, own.excitation, rtol=0, atol=2e-6)
         np.testing.assert_allclose(traj.theta, own.theta, rtol=0, atol=1e-6)
     # the pairs really differ: each ran its own branches
