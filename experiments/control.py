@@ -325,8 +325,9 @@ def run_reaches_population(p, position_angle: Policy, angle_activation: Policy, 
     "angle_activation" or "both" (then both have the same P). Every member runs all n targets.
     devices: None or a single device (one program, where JAX puts the computation, as without the argument)
     or a sequence of devices to split the population over (padded with copies of its first member to a
-    multiple of their number; one program per device, run side by side). The members are independent, so the split changes no member's result beyond
-    float rounding (another program). On a CPU, `jax_num_cpu_devices` makes one device per core.
+    multiple of their number; one program per device, run side by side). The members are independent, so the
+    split changes no member's result beyond float rounding (another program). On a CPU, `jax_num_cpu_devices`
+    makes one device per core.
     """
     choices = {"position_angle": (True, False), "angle_activation": (False, True), "both": (True, True)}
     if population not in choices:
