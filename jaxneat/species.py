@@ -134,6 +134,26 @@ class _Reference:
         ref_up_to_last = np.where(column_of_last[:, None] >= 0, cumulative[:, column_of_last.clip(0)].T, 0)
         return excess + (self.count[None, :] - ref_up_to_last)
 
+    def closer_than(self, threshold, coefficient, weight, slot_column, genome, ref, part, matching):
+        """Whether ``part + coefficient * W`` (W: ``mean_weight_difference``) is below ``threshold`` for each
+        pair (genome[i], ref[i]), ``part`` being its gene-count part.
+
+        The weight differences of the first ``_BOUND_SLOTS`` slots alone, over the same divisor, are a lower
+        bound on W (every term is >= 0): it rules out most pairs at a fraction of the cost, and only the others
+        get the sum over every slot. It rules a pair out only by a margin far above the rounding of either sum,
+        so every answer is the whole sum's.
+        """
+        open_pairs = np.arange(genome.size)
+        if slot_column.shape[1] > _BOUND_SLOTS:
+            first = slice(0, _BOUND_SLOTS)
+            lower = part + coefficient * self.mean_weight_difference(weight[:, first], slot_column[:, first],
+                                                                     genome, ref, matching)
+            open_pairs = np.flatnonzero(lower < threshold + _BOUND_MARGIN * (1.0 + lower))
+        close = np.zeros(genome.size, bool)
+        close[open_pairs] = part[open_pairs] + coefficient * self.mean_weight_difference(
+            weight, slot_column, genome[open_pairs], ref[open_pairs], matching[open_pairs]) < threshold
+        return close
+
     def mean_weight_difference(self, weight, slot_column, genome, ref, matching):
         """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
         flat = slot_column[genome]
@@ -200,9 +220,9 @@ def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, thre
         genome = np.repeat(active, take)
         pair = first_pair[genome] + done[genome] + group_ranks(take)
         ref_index = pair_ref[pair]
-        total = pair_part[pair] + config.compatibility_weight_coefficient * ref.mean_weight_difference(
-            weight, slot_column, genome, ref_index, pair_matching[pair])
-        close = np.flatnonzero(total < threshold)
+        close = np.flatnonzero(ref.closer_than(threshold, config.compatibility_weight_coefficient, weight,
+                                               slot_column, genome, ref_index, pair_part[pair],
+                                               pair_matching[pair]))
         firsts = close[run_starts(genome[close])]
         found[genome[firsts]] = ref_index[firsts]
         done[active] += take
@@ -256,6 +276,10 @@ def _distinct_gene_sets(innovation: np.ndarray, valid: np.ndarray):
 
 
 _FIRST_ROUND_CANDIDATES = 4
+_BOUND_SLOTS = 8  # slots of the lower bound on the weight term (the first genes: those most genomes share)
+# The bound rules a pair out only this far (relative) past the threshold: float64 sums of a few dozen float32
+# terms round by less than 1e-14 of their size.
+_BOUND_MARGIN = 1e-9
 _FOUNDER_BLOCK = 64
 
 

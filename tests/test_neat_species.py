@@ -9,7 +9,7 @@ from jaxneat.genome import Population, minimal_population, validate
 from jaxneat.innovation import InnovationRecord
 from jaxneat.neat import NEAT
 from jaxneat.reproduction import Fitness, reproduce
-from jaxneat.species import SpeciesSet, compatibility, speciate
+from jaxneat.species import _BOUND_SLOTS, SpeciesSet, _genes, _Reference, compatibility, speciate
 from test_neat_crossover import A, B
 
 CONFIG = NEATConfig.preset("paper", num_inputs=2, num_outputs=1)
@@ -73,6 +73,29 @@ def test_distance_of_genomes_with_hundreds_of_genes_matches_reference(normalize_
     reference = np.array([[brute_distance(pop.genome(i), pop.genome(j), c) for j in range(12)] for i in range(12)])
     assert np.allclose(d, reference, atol=1e-6)
 
+
+
+def test_the_first_slots_bound_rules_out_exactly_the_pairs_the_whole_distance_rules_out():
+    # Speciation rules most pairs out by the weight differences of their first slots alone; thresholds at
+    # the pairs' own distances put pairs exactly at the threshold and within rounding of it.
+    c = CONFIG.replace(pop_size=200, node_add_prob=0.3, conn_add_prob=0.5)
+    pop = evolved(c, 7, 20)
+    ref = _Reference(pop, np.arange(0, 200, 5))
+    innovation, valid, weight = _genes(pop)
+    assert weight.shape[1] > 2 * _BOUND_SLOTS
+    slot_column = ref.columns(innovation, valid)
+    genome, other = (index.ravel() for index in np.indices((pop.size, ref.count.size)))
+    part, matching = (a[genome, other] for a in ref.gene_distance(innovation, valid, slot_column, c))
+    c3 = c.compatibility_weight_coefficient
+    distance = part + c3 * ref.mean_weight_difference(weight, slot_column, genome, other, matching)
+    first = part + c3 * ref.mean_weight_difference(weight[:, :_BOUND_SLOTS], slot_column[:, :_BOUND_SLOTS],
+                                                   genome, other, matching)
+    assert np.all(first <= distance)
+    for threshold in [*np.quantile(distance, [0.001, 0.01, 0.1, 0.5]), *distance[::499]]:
+        for at in (threshold, np.nextafter(threshold, np.inf), np.nextafter(threshold, -np.inf)):
+            assert np.sum(first >= at) > 0  # the bound has pairs to rule out
+            close = ref.closer_than(at, c3, weight, slot_column, genome, other, part, matching)
+            assert np.array_equal(close, distance < at)
 
 
 def first_within_by_the_matrix(pop, reps, threshold, c):
