@@ -531,8 +531,7 @@ def run_reach(rf: RunFolder, config, budget) -> None:
     rf.stage("evaluate", lambda: evaluate(rf, config, p))
     if config.figures.enabled:
         rf.stage("figures", lambda: draw_figures(rf, config, p))
-    rf.say("reach on held-out targets (held = below tolerance for the last hold_steps steps):\n"
-           + reach_metrics.reach_table(rf.metrics))
+    rf.say("reach on held-out targets:\n" + reach_metrics.reach_table(rf.metrics))
     for path in rf.metrics.get("figures", []):
         rf.say(str(rf.path / path))
 
@@ -559,8 +558,11 @@ def reach_targets(folder, targets, steps: int | None = None, combination: str = 
     targets = np.asarray(targets, np.float64).reshape(-1, 2)
     reachable = reach_metrics.reachable(p, targets)
     if not reachable.any():
+        x, y = reach_metrics.nearest_reachable_point(p, targets[0])
         raise RunError(f"none of the {len(targets)} targets is within the arm's reach (no posture inside the joint "
-                       f"limits puts the hand within {1e3 * reach_metrics.REACHABLE_TOLERANCE_M:g} mm of it)")
+                       f"limits puts the hand within {1e3 * reach_metrics.REACHABLE_TOLERANCE_M:g} mm of it); the "
+                       f"reachable point nearest to the first, ({targets[0][0]:g}, {targets[0][1]:g}) m, is "
+                       f"({x:.3f}, {y:.3f}) m")
     traj = control.run_reaches(p, policy(folder, config, p, pa), policy(folder, config, p, aa),
                                jaxarm.rest_state(p), jnp.asarray(targets, p.dtype), steps, ev.epsilon_m)
     metrics = reach_metrics.reach_metrics(traj, targets, ev.hold_steps, ev.tolerance_m, reachable)

@@ -99,6 +99,13 @@ def reachable(p, targets, tolerance_m=REACHABLE_TOLERANCE_M) -> np.ndarray:
     return np.asarray(distance) <= tolerance_m
 
 
+def nearest_reachable_point(p, target) -> np.ndarray:
+    """(2,) m: the point of arm `p`'s workspace nearest to `target` (2,) m (a hand position inside the joint
+    limits), for an error that tells where the arm can reach."""
+    _, posture = _distance_to_workspace(p, jnp.asarray(target, p.dtype).reshape(1, 2))
+    return np.asarray(jaxarm.endpoint(p, posture[0]))
+
+
 def reach_metrics(trajectory, targets, hold_steps=HOLD_STEPS, tolerance_m=TOLERANCE_M, reachable=None) -> dict:
     """{"targets": per-target rows, "summary": their summary} (module docstring) for a `Trajectory` of
     fields (T, n, ...) and targets (n, 2) m. With `reachable` (n,) bool, every row gets "reachable" and the
@@ -201,4 +208,11 @@ def reach_table(metrics: dict) -> str:
                      f"{1e3 * s['median_error_m']:10.2f} {1e3 * s['mean_error_m']:8.2f} {1e3 * s['p95_error_m']:8.2f} "
                      f"{1e3 * d['median_min_error_m']:7.2f} {steps:>9s} {1e3 * d['median_final_speed_mps']:8.1f} "
                      f"{s['n']:5d}")
+    lines.append(REACH_TABLE_LEGEND)
     return "\n".join(lines)
+
+
+REACH_TABLE_LEGEND = (
+    "held %: below the tolerance for each of the last hold_steps steps; last %: below it at the last step\n"
+    "median / mean / p95 mm: error at the last step; min mm: median of each reach's smallest error\n"
+    "steps 1cm: median control steps to first come within 1 cm; end mm/s: median hand speed at the end")

@@ -257,7 +257,7 @@ def summary(folder) -> str:
     lines.append("stages done: " + ", ".join(f"{k} ({v['wall_s']:.1f} s)" for k, v in m["stages"].items()))
     for name, c in m.get("controllers", {}).items():
         lines.append(f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {counted(c['generations'], 'generation')} "
-                     f"of {c['pop_size']}, {counted(c['hidden_nodes'], 'hidden node')}, "
+                     f"of population {c['pop_size']}, {counted(c['hidden_nodes'], 'hidden node')}, "
                      f"{counted(c['enabled_connections'], 'enabled connection')}, {c['train_wall_s']:.1f} s (evaluation "
                      f"{c['eval_s']:.1f} s, reproduction {c['reproduction_s']:.1f} s)")
     if m.get("reach"):

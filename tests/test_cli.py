@@ -17,7 +17,7 @@ import pytest
 
 from experiments import cli, runner
 from experiments import config as experiment_config
-from experiments import reach_experiment, runfolder, training
+from experiments import reach_experiment, reach_metrics, runfolder, training
 from experiments.datasets import Dataset
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -283,7 +283,7 @@ def test_show_summarises_the_run(smoke):
     for name, c in m["controllers"].items():
         assert f"{name}: best fitness {c['best_fitness']:.4f} ({c['fitness']}), {c['generations']} generations" in out
         hidden = f"{c['hidden_nodes']} hidden node{'' if c['hidden_nodes'] == 1 else 's'}, "
-        assert re.search(rf"{name}: .* of {c['pop_size']}, {hidden}\d+ enabled connections, ", out)
+        assert re.search(rf"{name}: .* of population {c['pop_size']}, {hidden}\d+ enabled connections, ", out)
     assert "reach: 3 held-out targets x 1 start posture(s), 8 steps" in out
     assert re.search(r"^reference +[\d.]+ ", out, flags=re.M) and str(folder / "figures" / "reach_errors.png") in out
 
@@ -439,3 +439,10 @@ def test_reach_flags_unreachable_targets_and_reads_a_csv_with_a_byte_order_mark(
     (tmp_path / "away.csv").write_text("x,y\n5,5\n")
     status, _, err = run_cli("reach", folder, "--targets", tmp_path / "away.csv")
     assert status == 2 and "none of the 1 targets is within the arm's reach" in err
+    # the error names a point the arm does reach, the workspace's nearest to the target
+    (nearest,) = re.findall(r"nearest to the first, \(5, 5\) m, is \((-?[\d.]+), (-?[\d.]+)\) m", err)
+    nearest = np.array(nearest, float)
+    p = training.arm_params(reach_experiment.config_of(folder))
+    assert reach_metrics.reachable(p, nearest[None])[0]
+    ahead = nearest + 0.01 * (np.array([5.0, 5.0]) - nearest) / np.linalg.norm(np.array([5.0, 5.0]) - nearest)
+    assert not reach_metrics.reachable(p, ahead[None])[0]  # a centimetre further towards the target is out of reach
