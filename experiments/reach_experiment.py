@@ -38,7 +38,9 @@ from experiments.features import from_dict as features_from_dict
 from experiments.features import to_dict as features_to_dict
 from experiments.runfolder import RunError, RunFolder, read_config, read_json, write_json
 from experiments.schema import ConfigError, ExperimentConfig, build, join, neat_config, neat_table, option
-from experiments.training import arm_params, controller_files, controller_metrics, single_network, train
+from experiments.training import (
+    RefineConfig, arm_params, controller_files, controller_metrics, refine_controller, single_network, stage_key, train,
+)
 from jaxneat.genome_io import load_genome, save_npz
 
 
@@ -57,6 +59,10 @@ class ReachDatasetsConfig:
         "controller is enabled)")
     closed_loop_reaches: ClosedLoopReachSetConfig = option(
         ClosedLoopReachSetConfig(), "reaches of the closed-loop fitness stages (built when a stage uses them)")
+    closed_loop_refinement: ClosedLoopReachSetConfig = option(
+        ClosedLoopReachSetConfig(n_long=32, n_short=64, seed=2718), "reaches of the gradient refinement (built "
+        "when a controller's refine.steps > 0): more than the stages' and others, so that the refinement "
+        "does not fit the reaches NEAT selected on")
 
 
 FITNESSES = ("regression", "closed_loop")
@@ -99,8 +105,9 @@ class _Controller:
     def check(self, path):
         refine_every = self.neat_config(path).refine_every
         if refine_every:
-            raise ConfigError(f"{join(path, 'neat')}.refine_every: gradient refinement is not part of reach runs "
-                              f"(the claims experiment measures it), got {refine_every}")
+            raise ConfigError(f"{join(path, 'neat')}.refine_every: gradient refinement inside the NEAT loop is not "
+                              f"part of reach runs (the claims experiment measures it; an Angle-Activation "
+                              f"controller's refine table refines its evolved net), got {refine_every}")
         if not self.stages:
             raise ConfigError(f"{join(path, 'stages')}: needs at least one stage")
         for i, stage in enumerate(self.stages):
@@ -132,6 +139,7 @@ class PositionAngleControllerConfig(_Controller):
 
     num_outputs = 3
     recurrent = False  # feed-forward only: it trains on its dataset
+    refine = RefineConfig()  # no refinement on a closed loop: it trains on its dataset
 
     @staticmethod
     def check_stage(where, stage):
@@ -152,8 +160,16 @@ class AngleActivationControllerConfig(_Controller):
     recurrent: bool = option(False, "a recurrent network with memory (NEAT feed_forward = false: cycles and "
                              "self-loops; its node values carry over from one control step to the next, zero at "
                              "the start of every reach); closed-loop stages only")
+    refine: RefineConfig = option(RefineConfig(), "gradient refinement of the evolved net after the last stage, "
+                                  "on that stage's closed loop (experiments.training.refine_controller)")
 
     num_outputs = 9
+
+    def check(self, path):
+        super().check(path)
+        if self.refine.steps and self.stages[-1].fitness != "closed_loop":
+            raise ConfigError(f"{join(path, 'refine')}.steps: refinement runs the last stage's closed loop, but that "
+                              f"stage's fitness is {self.stages[-1].fitness!r}")
 
     @staticmethod
     def check_stage(where, stage):
@@ -307,7 +323,8 @@ class ReachConfig(ExperimentConfig):
 # ---------------------------------------------------------------------------------------------------------
 
 _BUILDERS = {"position_angle": "position_angle_paper", "angle_activation_working": "angle_activation_working",
-             "angle_activation_paper": "angle_activation_paper", "closed_loop_reaches": "closed_loop_reaches"}
+             "angle_activation_paper": "angle_activation_paper", "closed_loop_reaches": "closed_loop_reaches",
+             "closed_loop_refinement": "closed_loop_reaches"}
 # the training set of each controller's regression stages
 _REGRESSION_SET = {"position_angle": "position_angle", "position_angle_paper": "position_angle",
                    "angle_activation_working": "angle_activation_working",
@@ -327,6 +344,8 @@ def needed_datasets(config) -> list[str]:
             needed = _REGRESSION_SET[name] if stage.fitness == "regression" else "closed_loop_reaches"
             if needed not in names:
                 names.append(needed)
+        if controller.refine.steps and "closed_loop_refinement" not in names:
+            names.append("closed_loop_refinement")
     return names
 
 
@@ -384,14 +403,15 @@ def _dataset(rf: RunFolder, name: str):
     return datasets.Dataset.load(rf.path / "datasets" / name)
 
 
-def make_task(rf: RunFolder, config, p, name: str, features, stage):
-    """The NEAT fitness of one training stage of controller `name` (`experiments.tasks`)."""
+def make_task(rf: RunFolder, config, p, name: str, features, stage, reaches="closed_loop_reaches"):
+    """The NEAT fitness of one training stage of controller `name` (`experiments.tasks`); a closed-loop stage
+    runs the reaches of dataset `reaches`."""
     if stage.fitness == "regression":
         dataset = _dataset(rf, _REGRESSION_SET[name])
         weights = tasks.near_target_weights(dataset, boost=stage.near_target_boost) if stage.near_target_boost else None
         return tasks.RegressionTask(dataset, features, weights=weights, chunk_size=stage.chunk_size, p=p)
     position_angle = policy(rf.path, config, p, "dls" if stage.position_angle == "dls" else "neat_pa")
-    return tasks.ClosedLoopTask.from_dataset(p, position_angle, features, _dataset(rf, "closed_loop_reaches"),
+    return tasks.ClosedLoopTask.from_dataset(p, position_angle, features, _dataset(rf, reaches),
                                              steps=stage.steps, epsilon_m=stage.epsilon_m,
                                              hold_steps=stage.hold_steps, tolerance_m=stage.tolerance_m,
                                              cap_m=stage.cap_m)
@@ -404,8 +424,9 @@ def evaluation_targets(rf: RunFolder, config, p):
     exclude = [np.zeros((0, 2))]  # a run that trains no controller builds no set: nothing to exclude
     if (rf.path / "datasets" / "position_angle.npz").exists():
         exclude.append(np.asarray(_dataset(rf, "position_angle").meta["params"]["targets_m"], np.float64).reshape(-1, 2))
-    if (rf.path / "datasets" / "closed_loop_reaches.npz").exists():
-        exclude.append(np.asarray(_dataset(rf, "closed_loop_reaches").targets, np.float64))
+    for reaches in ("closed_loop_reaches", "closed_loop_refinement"):
+        if (rf.path / "datasets" / f"{reaches}.npz").exists():
+            exclude.append(np.asarray(_dataset(rf, reaches).targets, np.float64))
     targets = reach_metrics.held_out_targets(p, ev.n_targets, ev.seed, np.concatenate(exclude), ev.min_distance_m,
                                              ev.range_fraction)
     starts = reach_metrics.start_postures(p, ev.n_starts, ev.starts_seed, ev.range_fraction)
@@ -526,6 +547,13 @@ def run_reach(rf: RunFolder, config, budget) -> None:
         train(rf, name, controller.neat_config(f"controllers.{name}"), controller.stages,
               lambda stage, name=name, features=features: make_task(rf, config, p, name, features, stage),
               seed, config.run.checkpoint_every, budget)
+        if controller.refine.steps:
+            last = controller.stages[-1]
+            refine_controller(rf, name, controller.neat_config(f"controllers.{name}"), controller.refine,
+                              stage_key(len(controller.stages) - 1, last),
+                              {kind: make_task(rf, config, p, name, features, last, reaches)
+                               for kind, reaches in (("refinement", "closed_loop_refinement"),
+                                                     ("training", "closed_loop_reaches"))})
         rf.metrics["controllers"][name] = controller_metrics(rf, name, controller)
         rf.save()
     rf.stage("evaluate", lambda: evaluate(rf, config, p))

@@ -41,7 +41,8 @@ docs/results.md has the measured numbers):
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +55,7 @@ from experiments.control import DEFAULT_EPSILON_M, network_policy, run_reaches_p
 from experiments.reach_metrics import HOLD_STEPS, TOLERANCE_M
 from jaxneat.config import NEATConfig
 from jaxneat.network import population_loss
+from jaxneat.refine import Refinement
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -235,3 +237,30 @@ class ClosedLoopTask:
         result = self.evaluate(nets)
         self.components = result.components
         return result.fitness
+
+    def refinement(self) -> Refinement:
+        """This fitness as a gradient-refinement loss (`jaxneat.refine`): every genome's mean_r cost_r,
+        differentiated through the closed loop (the arm's dynamics included), on one device."""
+        loss = ClosedLoopLoss(self.features, self.steps, self.epsilon_m, self.hold_steps, self.tolerance_m, self.cap_m)
+        return Refinement(loss, (self.p, self.position_angle, self.start_state, self.targets))
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopLoss:
+    """`loss(nets, (p, position_angle, start_state, targets)) -> (P,)`: the mean closed-loop cost of every
+    genome (`ClosedLoopTask`), a `jaxneat.refine.Refinement` loss. Hashable by value, so that one compiled
+    refinement serves every controller with the same settings."""
+
+    features: Any
+    steps: int
+    epsilon_m: float
+    hold_steps: int
+    tolerance_m: float
+    cap_m: float
+
+    def __call__(self, nets, data):
+        p, position_angle, start_state, targets = data
+        traj = run_reaches_population(p, position_angle, network_policy(nets, self.features, p), start_state,
+                                      targets, self.steps, self.epsilon_m)
+        cost, _ = closed_loop_cost(traj.error_m, self.hold_steps, self.tolerance_m, self.cap_m)
+        return jnp.mean(cost, axis=-1)

@@ -5,12 +5,16 @@ reaching); the population carries over from stage to stage, each stage is a run-
 `train.NAME.I_FITNESS` that checkpoints its NEAT state every few generations and resumes from it. When the
 fitness changes, the species' stagnation records and the best genome start afresh (`restart_fitness`), since
 fitness values of different stages are not comparable; the controller is the best genome of its last stage.
+A closed-loop controller may then be refined by gradient (`refine_controller`, run-folder stage
+`train.NAME.refine`): its weights and biases take Adam steps on the closed-loop cost through the arm's
+dynamics, the topology kept, and the refined net becomes the controller if it scores higher.
 
 Files of controller NAME in the run folder:
 
     checkpoints/NAME.STAGE.npz        NEAT state (`jaxneat.save_checkpoint`), every few generations
     controllers/NAME.genome.json      the evolved network (best genome of the last stage)
     controllers/NAME.STAGE.genome.json   best genome of each stage
+    controllers/NAME.refine.genome.json, NAME.refine.json   the refined net and what its refinement measured
     controllers/NAME.history.json     one entry per generation (fitness, sizes, times, components)
 """
 
@@ -21,14 +25,18 @@ import math
 import pathlib
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
 from experiments.runfolder import RunFolder, Stopped, read_json, write_json
+from experiments.schema import option
 from jaxneat.checkpoint import load_checkpoint, save_checkpoint
 from jaxneat.evaluate import genome_network
 from jaxneat.genome_io import load_genome, save_genome
 from jaxneat.neat import NEAT
+from jaxneat.refine import refine_genome
 from jaxneat.report import format_info
 
 
@@ -112,6 +120,53 @@ def train(rf: RunFolder, name: str, neat_config, stages, make_task, seed: int, c
     return previous
 
 
+@dataclasses.dataclass(frozen=True)
+class RefineConfig:
+    """Gradient refinement of an evolved closed-loop controller after its last stage (`refine_controller`)."""
+
+    steps: int = option(0, "Adam steps on the closed-loop cost of datasets.closed_loop_refinement's reaches, "
+                        "through the arm's dynamics, after the last stage (0: no refinement)", low=0)
+    learning_rate: float = option(0.005, "Adam learning rate", low=0.0, low_open=True)
+    clip_norm: float = option(1.0, "every gradient is first clipped to this global norm (0: not clipped)", low=0.0)
+
+
+def refine_controller(rf: RunFolder, name: str, neat_config, refine: RefineConfig, last_stage: str, tasks) -> None:
+    """Refine controller `name`'s evolved net (run-folder stage `train.NAME.refine`): `refine.steps` Adam steps
+    (`jaxneat.refine.refine_genome`) on the closed-loop cost of `tasks["refinement"]` (a
+    `experiments.tasks.ClosedLoopTask`). The refined net replaces the best genome of stage `last_stage` as the
+    controller only if its fitness on those reaches is higher; `tasks["training"]`, the last stage's own
+    fitness, scores both nets for the record (and gives the refined genome its fitness)."""
+    def work():
+        evolved = load_genome(rf.path / "controllers" / f"{name}.{last_stage}.genome.json")
+        start = time.perf_counter()
+        neat = NEAT(dataclasses.replace(neat_config, refine_steps=refine.steps, refine_learning_rate=refine.learning_rate,
+                                        refine_clip_norm=refine.clip_norm))
+        refinement_task, training_task = tasks["refinement"], tasks["training"]
+        refined = refine_genome(neat, evolved, refinement_task.refinement(), min_batch=1)
+        nets = [single_network(genome, neat_config) for genome in (evolved, refined)]
+        both = jax.tree.map(lambda *leaves: jnp.stack(leaves), *nets)
+        before, after = np.asarray(refinement_task(both), np.float64)
+        training = np.asarray(training_task(both), np.float64)
+        accepted = bool(after > before)
+        refined = dataclasses.replace(refined, fitness=float(training[1]))
+        recurrent = not neat_config.feed_forward
+        save_genome(rf.file("controllers", f"{name}.refine.genome.json"), refined, recurrent)
+        save_genome(rf.file("controllers", f"{name}.genome.json"), refined if accepted else evolved, recurrent)
+        record = {"steps": refine.steps, "learning_rate": refine.learning_rate, "clip_norm": refine.clip_norm,
+                  "reaches": int(refinement_task.targets.shape[0]), "fitness_before": float(before),
+                  "fitness_after": float(after), "training_fitness_before": float(training[0]),
+                  "training_fitness_after": float(training[1]), "accepted": accepted,
+                  "wall_s": time.perf_counter() - start}
+        write_json(rf.file("controllers", f"{name}.refine.json"), record)
+        kept = "refined net kept" if accepted else "evolved net kept"
+        rf.say(f"[{name} refine] fitness {before:.4f} -> {after:.4f} on {record['reaches']} reaches: {kept}",
+               f"[{name} refine] fitness on {record['reaches']} refinement reaches {before:.4f} -> {after:.4f}, on the "
+               f"training reaches {training[0]:.4f} -> {training[1]:.4f} ({refine.steps} Adam steps): {kept}")
+        return {}
+
+    rf.stage(f"train.{name}.refine", work)
+
+
 def generation_line(prefix: str, info: dict) -> str:
     """The printed line of a NEAT generation (`NEAT.tell`'s info): the numbers to follow a run by; the log has
     them all (`jaxneat.report.format_info`)."""
@@ -157,6 +212,8 @@ def controller_metrics(rf: RunFolder, name: str, controller) -> dict:
             "eval_s": sum(h["eval_seconds"] for h in rows), "reproduction_s": sum(h["reproduction_seconds"] for h in rows),
         })
     neat_config = controller.neat_config(f"controllers.{name}")
+    refine_file = rf.path / "controllers" / f"{name}.refine.json"
+    refine = read_json(refine_file) if refine_file.exists() else None
     return {
         "best_fitness": genome.fitness, "fitness": controller.stages[-1].fitness,
         "generations": sum(s["generations"] for s in stages), "pop_size": neat_config.pop_size,
@@ -165,6 +222,7 @@ def controller_metrics(rf: RunFolder, name: str, controller) -> dict:
         "train_wall_s": sum(s["wall_s"] for s in stages), "eval_s": sum(s["eval_s"] for s in stages),
         "reproduction_s": sum(s["reproduction_s"] for s in stages),
         "genome": rf.relative(controller_files(rf.path, name)[0]), "stages": stages,
+        **({"refine": refine} if refine else {}),
     }
 
 

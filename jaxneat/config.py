@@ -149,6 +149,7 @@ class NEATConfig:
     refine_mode: str = "lamarckian"  # refined weights written back (inherited), or "baldwinian": fitness only
     refine_top: int = 1
     refine_biases: bool = True  # refine the node biases too (else the connection weights only)
+    refine_clip_norm: float = 0.0  # clip each step's gradient to this global norm before Adam (0: no clipping)
 
     def __post_init__(self):
         _validate(self)
@@ -330,6 +331,7 @@ def _validate(c: NEATConfig) -> None:
     require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
     require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
     require(c.refine_top >= 1, "refine_top", "must be >= 1")
+    require(c.refine_clip_norm >= 0, "refine_clip_norm", "must be >= 0 (0: no clipping)")
     require(c.feed_forward or c.refine_every == 0, "refine_every",
             "must be 0 with feed_forward = false (gradient refinement is for feed-forward networks)")
     for kind, needed in (("node", c.num_fixed_nodes), ("conn", c.num_initial_conns)):

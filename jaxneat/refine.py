@@ -7,8 +7,9 @@ learning can guide evolution" (Baldwin effect) and of Lamarckian evolution of ne
 
 Config keys (``jaxneat.config.NEATConfig``; off while ``refine_every = 0``): at every generation g with
 ``g % refine_every == 0``, after the population is evaluated and before ``NEAT.tell``, the ``refine_top``
-best genomes of every species take ``refine_steps`` Adam steps (optax, ``refine_learning_rate``) on the
-refinement loss, a (P,) per-genome loss of the compiled networks. Only the connection weights of valid,
+best genomes of every species take ``refine_steps`` Adam steps (optax, ``refine_learning_rate``; each
+gradient first clipped to the global norm ``refine_clip_norm`` if it is > 0) on the refinement loss, a (P,)
+per-genome loss of the compiled networks. Only the connection weights of valid,
 enabled connections and (with ``refine_biases``) the biases of hidden and output nodes move: the gradient
 of every other slot (disabled genes, empty padding slots, inputs) is masked to zero and the slot is kept
 as it was, so the topology never changes. Refined values are clipped to the config's weight and bias
@@ -30,6 +31,10 @@ the first; the loss evaluates each genome with ``jaxneat.network.forward`` (``fo
 compiled Adam loop depends only on the batch size, the capacities and the depth capacity, and compiles a
 few times per run rather than per call. The refined fitness is scored on the generation's own compiled
 population with the refined parameters swapped in (no new compilation).
+
+``refine_genome`` refines one genome outside the loop (e.g. an evolved controller on a costly loss such as
+a closed loop through a simulator, where ``min_batch = 1`` avoids computing the padding copies); a genome
+of a recurrent config is compiled as ``jaxneat.recurrent.RecurrentNetworks`` for a loss that steps it.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ import optax
 from jaxneat.arrays import rank_in_groups
 from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, next_pow2
 from jaxneat.network import Networks, compile_networks, forward, with_parameters
+from jaxneat.recurrent import compile_recurrent
 from jaxneat.state import replace_parameters
 
 MIN_BATCH = 8
@@ -102,10 +108,13 @@ def gradient_masks(population: Population, biases: bool) -> tuple[np.ndarray, np
     return conn, node
 
 
-@functools.partial(jax.jit, static_argnames=("loss_fn", "steps"))
-def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weight_range, bias_range):
-    """``steps`` masked Adam steps on sum_p loss_p: (conn_weight, node_bias, loss before (P,), after (P,))."""
+@functools.partial(jax.jit, static_argnames=("loss_fn", "steps", "clip_norm"))
+def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weight_range, bias_range, clip_norm):
+    """``steps`` masked Adam steps on sum_p loss_p, each gradient first clipped to the global norm
+    ``clip_norm`` (0: not clipped): (conn_weight, node_bias, loss before (P,), after (P,))."""
     optimizer = optax.adam(learning_rate)
+    if clip_norm:
+        optimizer = optax.chain(optax.clip_by_global_norm(clip_norm), optimizer)
     params = (nets.conn_weight, nets.node_bias)
     masks = (conn_mask, node_mask)
     ranges = (weight_range, bias_range)
@@ -127,20 +136,33 @@ def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weigh
     return params[0], params[1], before, losses(params)
 
 
-def refine_population(population: Population, config, activations, refinement: Refinement):
+def _compiled(population: Population, config, activations, depth_capacity):
+    """``population``'s networks as the config evaluates them: ``Networks``, or ``RecurrentNetworks`` for a
+    recurrent config (feed_forward = false)."""
+    if config.feed_forward:
+        return compile_networks(population, activations=activations, depth_capacity=depth_capacity)
+    return compile_recurrent(population, activations=activations)
+
+
+def refine_population(population: Population, config, activations, refinement: Refinement,
+                      min_batch: int = MIN_BATCH):
     """Refine every genome of ``population`` (``config``'s refine_* keys, ``activations`` as the run's
     ``NEAT.activations``). Returns a dict of host arrays over its P genomes: conn_weight (P, C), node_bias
-    (P, N), loss_before, loss_after (P,). Nothing is accepted or rejected here (``refine`` does that)."""
+    (P, N), loss_before, loss_after (P,). Nothing is accepted or rejected here (``refine`` does that).
+
+    The genomes are compiled as a batch of at least ``min_batch`` (a power of two), so that batches of
+    similar sizes share one compiled loop; a recurrent config (feed_forward = false) compiles them as
+    ``jaxneat.recurrent.RecurrentNetworks``, for a loss that steps them itself."""
     n = population.size
-    padded = max(MIN_BATCH, next_pow2(n))
+    padded = max(min_batch, next_pow2(n))
     batch = population.take(np.r_[np.arange(n), np.zeros(padded - n, np.int64)])
-    nets = compile_networks(batch, activations=activations, depth_capacity=config.depth_capacity or None)
+    nets = _compiled(batch, config, activations, config.depth_capacity or None)
     conn_mask, node_mask = gradient_masks(batch, config.refine_biases)
     weight, bias, before, after = _adam(
         nets, jnp.asarray(conn_mask), jnp.asarray(node_mask), refinement.data, refinement.loss_fn,
         int(config.refine_steps), jnp.float32(config.refine_learning_rate),
         jnp.array([config.weight_min_value, config.weight_max_value], jnp.float32),
-        jnp.array([config.bias_min_value, config.bias_max_value], jnp.float32))
+        jnp.array([config.bias_min_value, config.bias_max_value], jnp.float32), float(config.refine_clip_norm))
     return {"conn_weight": np.asarray(weight)[:n], "node_bias": np.asarray(bias)[:n],
             "loss_before": np.asarray(before, np.float64)[:n], "loss_after": np.asarray(after, np.float64)[:n]}
 
@@ -182,18 +204,20 @@ def refine(neat, state, fitness, refinement: Refinement, fitness_fn: Callable, n
 
 
 def refine_genome(neat, genome: Genome, refinement: Refinement, fitness_fn: Callable | None = None,
-                  node_capacity: int | None = None, conn_capacity: int | None = None) -> Genome:
+                  node_capacity: int | None = None, conn_capacity: int | None = None,
+                  min_batch: int = MIN_BATCH) -> Genome:
     """``genome`` after one refinement (its config's refine_* keys), with the refined fitness if
     ``fitness_fn`` is given: e.g. the network a Baldwinian run's champion's fitness belongs to. The
-    capacities (default: the genome's, rounded up to powers of two) only decide the compiled shapes: pass
-    the run's to reuse its compiled refinement."""
+    capacities (default: the genome's, rounded up to powers of two) and ``min_batch`` only decide the
+    compiled shapes: pass the run's capacities to reuse its compiled refinement, or ``min_batch = 1`` where
+    the loss is costly and nothing is to be reused (the copies that pad the batch cost as much as the
+    genome)."""
     population = Population.from_genomes([genome], node_capacity, conn_capacity)
-    result = refine_population(population, neat.config, neat.activations, refinement)
+    result = refine_population(population, neat.config, neat.activations, refinement, min_batch)
     conn, node = gradient_masks(population, neat.config.refine_biases)
     population.conn_weight[:] = np.where(conn, result["conn_weight"], population.conn_weight)
     population.node_bias[:] = np.where(node, result["node_bias"], population.node_bias)
     if fitness_fn is None:
         return population.genome(0, fitness=genome.fitness)
-    fitness = fitness_fn(compile_networks(population, activations=neat.activations,
-                                          depth_capacity=neat.depth_capacity))
+    fitness = fitness_fn(_compiled(population, neat.config, neat.activations, neat.depth_capacity))
     return population.genome(0, fitness=float(np.asarray(fitness)[0]))

@@ -124,7 +124,13 @@ def test_constraints_between_keys():
                     '[[controllers.angle_activation_paper.stages]]\nnear_target_boost = 1.0').startswith(
         "controllers.angle_activation_paper.stages.0.near_target_boost: only for Position-Angle nets")
     assert error_of("[controllers.position_angle]\nneat = { refine_every = 5 }").startswith(
-        "controllers.position_angle.neat.refine_every: gradient refinement is not part of reach runs")
+        "controllers.position_angle.neat.refine_every: gradient refinement inside the NEAT loop is not part of "
+        "reach runs")
+    assert error_of("[controllers.angle_activation_paper]\nenabled = true\nrefine = { steps = 5 }") == (
+        "controllers.angle_activation_paper.refine.steps: refinement runs the last stage's closed loop, but that "
+        "stage's fitness is 'regression'")
+    assert error_of("[controllers.angle_activation_working]\nrefine = { clip_norm = -1.0 }").startswith(
+        "controllers.angle_activation_working.refine.clip_norm")
     assert error_of("[controllers.angle_activation_working]\nrecurrent = true\nneat = { refine_every = 5 }") == (
         "controllers.angle_activation_working.neat.refine_every: must be 0 with feed_forward = false (gradient "
         "refinement is for feed-forward networks), got 5")
@@ -244,7 +250,10 @@ def test_dataset_sections_are_keyword_parameters_of_their_builders_with_the_same
     builders = {"position_angle": datasets.position_angle_paper,
                 "angle_activation_working": datasets.angle_activation_working,
                 "angle_activation_paper": datasets.angle_activation_paper,
-                "closed_loop_reaches": datasets.closed_loop_reaches}
+                "closed_loop_reaches": datasets.closed_loop_reaches,
+                "closed_loop_refinement": datasets.closed_loop_reaches}
+    # the refinement's reaches: a larger set of another seed, so that it is not the stages' set
+    own_defaults = {"closed_loop_refinement": {"n_long": 32, "n_short": 64, "seed": 2718}}
     assert {f.name for f in dataclasses.fields(reach_experiment.ReachDatasetsConfig)} == set(builders)
     for name, builder in builders.items():
         parameters = inspect.signature(builder).parameters
@@ -252,7 +261,8 @@ def test_dataset_sections_are_keyword_parameters_of_their_builders_with_the_same
         for field in dataclasses.fields(table):
             assert field.name in parameters, (name, field.name)
             assert parameters[field.name].kind is inspect.Parameter.KEYWORD_ONLY
-            assert parameters[field.name].default == getattr(table, field.name), (name, field.name)  # one default
+            default = own_defaults.get(name, {}).get(field.name, parameters[field.name].default)
+            assert getattr(table, field.name) == default, (name, field.name)  # one default
 
 
 def test_every_key_has_a_doc_and_its_default_is_a_toml_literal_of_it():

@@ -3,11 +3,15 @@ parameters evaluate to the refined fitness, Baldwinian mode leaves the genomes a
 
 import dataclasses
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 from jaxneat import NEAT, ConfigError, NEATConfig, compile_networks
-from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT
+from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Population
+from jaxneat.network import with_parameters
 from jaxneat.refine import (
     gradient_masks, refine, refine_genome, refine_population, regression_refinement, select, weighted_mse,
 )
@@ -129,10 +133,37 @@ def test_run_with_refinement_records_it_and_refuses_a_missing_loss(evolved):
 
 
 @pytest.mark.parametrize("key, value", [("refine_every", -1), ("refine_steps", 0), ("refine_learning_rate", 0.0),
-                                        ("refine_top", 0), ("refine_mode", "darwinian"), ("refine_biases", 1)])
+                                        ("refine_top", 0), ("refine_mode", "darwinian"), ("refine_biases", 1),
+                                        ("refine_clip_norm", -1.0)])
 def test_bad_refine_keys_are_named(key, value):
     with pytest.raises(ConfigError, match=key):
         _config(**{key: value})
+
+
+def test_one_genome_refined_with_clipping_follows_optax_clip_then_adam(evolved):
+    """refine_genome with refine_clip_norm against the same steps written out with optax on the genome's own
+    network (a plain Python loop: another program, so float32 rounding apart)."""
+    neat, state, fitness, refinement, _ = evolved
+    genome = state.population.genome(int(np.argmax(fitness)))
+    clipped = NEAT(dataclasses.replace(neat.config, refine_clip_norm=0.02))
+    refined = refine_genome(clipped, genome, refinement, min_batch=1)
+    population = Population.from_genomes([genome])
+    nets = compile_networks(population, activations=neat.activations)
+    conn, node = (jnp.asarray(mask) for mask in gradient_masks(population, True))
+    params = (nets.conn_weight, nets.node_bias)
+    optimizer = optax.chain(optax.clip_by_global_norm(0.02), optax.adam(neat.config.refine_learning_rate))
+    opt_state = optimizer.init(params)
+    loss = lambda q: jnp.sum(weighted_mse(with_parameters(nets, *q), refinement.data))  # noqa: E731
+    for _ in range(neat.config.refine_steps):
+        w, b = jax.grad(loss)(params)
+        assert float(optax.tree.norm((w * conn, b * node))) > 0.02  # the clipping acts in every step
+        updates, opt_state = optimizer.update((w * conn, b * node), opt_state, params)
+        params = optax.apply_updates(params, updates)
+    n, c = genome.num_nodes, genome.num_connections
+    np.testing.assert_allclose(refined.conn_weight, np.asarray(params[0])[0, :c], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(refined.node_bias, np.asarray(params[1])[0, :n], rtol=0, atol=1e-5)
+    unclipped = refine_genome(neat, genome, refinement, min_batch=1)
+    assert np.abs(unclipped.conn_weight - refined.conn_weight).max() > 1e-3
 
 
 def test_masks_cover_hidden_and_output_nodes_only(evolved):

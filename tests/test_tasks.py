@@ -1,5 +1,6 @@
 """NEAT fitness functions (experiments.tasks) against plain NumPy evaluations of known networks."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import jaxarm
 from experiments import control, features, reference, tasks
 from jaxneat.activations import activation_index
 from jaxneat.genome import minimal_population
-from jaxneat.network import compile_networks
+from jaxneat.network import compile_networks, with_parameters
 
 P = jaxarm.default_params()
 
@@ -85,6 +86,31 @@ def test_closed_loop_fitness_matches_the_loop_and_the_formula():
     np.testing.assert_allclose(fitness, 1 / (1 + last.mean(axis=(0, 2)) / 0.01), rtol=1e-5)
     assert fitness[1] != fitness[2] and fitness[1] != fitness[0]
     assert task.components["held_fraction"].shape == (3,) and task.components["nonfinite"].sum() == 0
+
+
+def test_closed_loop_refinement_loss_is_the_fitness_cost_and_has_the_finite_difference_gradient():
+    f = features.AngleActivationFeatures.for_arm(P, inputs=("dtheta",), excitation_scale=0.1)
+    weights = np.zeros((1, 4, 9), np.float32)
+    weights[0, 3] = 0.3  # constant excitation 0.03 on every muscle
+    weights[0, 0, 0] = 1.0  # shoulder flexor driven by the commanded shoulder rotation
+    nets = linear_population(weights, "relu")
+    hand = np.asarray(jaxarm.endpoint(P, P.reference_posture_rad))
+    targets = jnp.asarray(hand + np.array([[0.05, 0.0], [0.0, 0.05]]), P.dtype)
+    task = tasks.ClosedLoopTask(P, reference.dls_policy(P), f, jaxarm.rest_state(P), targets, steps=4,
+                                hold_steps=2, tolerance_m=0.01, cap_m=0.1)
+    refinement = task.refinement()
+    loss = jax.jit(lambda w: refinement.loss_fn(with_parameters(nets, conn_weight=w), refinement.data)[0])
+    assert 1 / (1 + float(loss(nets.conn_weight))) == pytest.approx(task(nets)[0], rel=1e-5)
+    gradient = np.asarray(jax.jit(jax.grad(loss))(nets.conn_weight))[0]
+    # float32 central differences: the loss (about 4) is resolved to ~5e-7, so a step of 1e-2 leaves ~1e-4 of
+    # rounding in each difference quotient; the loss is smooth in these weights (no cap or stop radius reached)
+    step = 1e-2
+    for slot in (0, 27, 28, 31):  # dtheta_0 -> muscle 0, bias -> muscles 0, 1 and 4
+        shift = np.zeros(nets.conn_weight.shape, np.float32)
+        shift[0, slot] = step
+        quotient = (float(loss(nets.conn_weight + shift)) - float(loss(nets.conn_weight - shift))) / (2 * step)
+        assert gradient[slot] == pytest.approx(quotient, rel=0.02, abs=2e-3), slot
+    assert np.abs(gradient[[27, 28, 31]]).min() > 0.01  # the excitations move the hand: a gradient to check
 
 
 def test_closed_loop_task_from_a_reach_dataset():
