@@ -16,6 +16,8 @@ call, and reports its components per genome.
   so a controller that holds every hand 1 mm from its target scores 1 / 1.1 = 0.91, one that holds it
   at 1 cm 0.5. A diverged (non-finite) reach costs cap_m / tolerance_m and is counted.
   Components: mean_final_error_m, held_fraction (below tolerance over the last H steps), nonfinite.
+  `ClosedLoopTask.refinement()` is the same cost as a `jaxneat.refine` loss (mean_r cost_r per genome),
+  differentiated through the loop and the arm's dynamics: the reach experiment's gradient refinement.
 
 Recommended settings (what makes NEAT reach the goals; `python -m experiments run quick` and `paper` run them,
 docs/results.md has the measured numbers):

@@ -99,16 +99,20 @@ def test_closed_loop_refinement_loss_is_the_fitness_cost_and_has_the_finite_diff
     task = tasks.ClosedLoopTask(P, reference.dls_policy(P), f, jaxarm.rest_state(P), targets, steps=4,
                                 hold_steps=2, tolerance_m=0.01, cap_m=0.1)
     refinement = task.refinement()
-    loss = jax.jit(lambda w: refinement.loss_fn(with_parameters(nets, conn_weight=w), refinement.data)[0])
-    assert 1 / (1 + float(loss(nets.conn_weight))) == pytest.approx(task(nets)[0], rel=1e-5)
-    gradient = np.asarray(jax.jit(jax.grad(loss))(nets.conn_weight))[0]
+    # one compiled program for the loss and its gradient (the finite differences use its loss)
+    loss_and_gradient = jax.jit(jax.value_and_grad(
+        lambda w: refinement.loss_fn(with_parameters(nets, conn_weight=w), refinement.data)[0]))
+    loss = lambda w: float(loss_and_gradient(w)[0])  # noqa: E731
+    value, gradient = loss_and_gradient(nets.conn_weight)
+    assert 1 / (1 + float(value)) == pytest.approx(task(nets)[0], rel=1e-5)
+    gradient = np.asarray(gradient)[0]
     # float32 central differences: the loss (about 4) is resolved to ~5e-7, so a step of 1e-2 leaves ~1e-4 of
     # rounding in each difference quotient; the loss is smooth in these weights (no cap or stop radius reached)
     step = 1e-2
     for slot in (0, 27, 28, 31):  # dtheta_0 -> muscle 0, bias -> muscles 0, 1 and 4
         shift = np.zeros(nets.conn_weight.shape, np.float32)
         shift[0, slot] = step
-        quotient = (float(loss(nets.conn_weight + shift)) - float(loss(nets.conn_weight - shift))) / (2 * step)
+        quotient = (loss(nets.conn_weight + shift) - loss(nets.conn_weight - shift)) / (2 * step)
         assert gradient[slot] == pytest.approx(quotient, rel=0.02, abs=2e-3), slot
     assert np.abs(gradient[[27, 28, 31]]).min() > 0.01  # the excitations move the hand: a gradient to check
 
