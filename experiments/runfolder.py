@@ -260,6 +260,10 @@ def summary(folder) -> str:
                      f"of population {c['pop_size']}, {counted(c['hidden_nodes'], 'hidden node')}, "
                      f"{counted(c['enabled_connections'], 'enabled connection')}, {c['train_wall_s']:.1f} s (evaluation "
                      f"{c['eval_s']:.1f} s, reproduction {c['reproduction_s']:.1f} s)")
+        if r := c.get("refine"):
+            lines.append(f"  then {r['steps']} gradient steps: fitness {r['fitness_before']:.4f} -> {r['fitness_after']:.4f} "
+                         f"on {r['reaches']} other reaches, {r['wall_s']:.1f} s: the "
+                         f"{'refined' if r['accepted'] else 'evolved'} net is the controller")
     if m.get("reach"):
         e = m["evaluation"]
         lines.append(f"reach: {e['n_targets']} held-out targets x {e['n_starts']} start posture(s), {e['steps']} steps")

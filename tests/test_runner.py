@@ -115,6 +115,7 @@ def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterru
     controller = load_genome(straight / "controllers" / "angle_activation_working.genome.json")
     np.testing.assert_array_equal(controller.conn_weight, (refined if record["accepted"] else evolved).conn_weight)
     assert metrics_refine(straight) == record
+    assert "  then 3 gradient steps: fitness " in runfolder.summary(straight)
     metrics = json.loads((straight / "metrics.json").read_text())
     evaluated = metrics["reach"]["neat_pa+neat_aa_working"]
     assert evaluated["summary"]["n"] == 3
