@@ -66,16 +66,23 @@ def test_regression_task_uses_the_feature_scaling():
     assert fitness.shape == (2,)
 
 
-def test_closed_loop_fitness_matches_the_loop_and_the_formula():
+def closed_loop_case(weights):
+    """(features, nets, targets, task): linear relu Angle-Activation genomes of `weights` (P, 4, 9) on dtheta,
+    with the DLS stage, from rest at the reference posture to 5 cm right of and above the hand, 4 steps."""
     f = features.AngleActivationFeatures.for_arm(P, inputs=("dtheta",), excitation_scale=0.1)
-    weights = np.zeros((3, 4, 9), np.float32)
-    weights[1, 3] = 0.5  # constant excitation 0.05 on every muscle (bias node weight)
-    weights[2, 0, 0] = 1.0  # shoulder flexor driven by the commanded shoulder rotation
     nets = linear_population(weights, "relu")
     hand = np.asarray(jaxarm.endpoint(P, P.reference_posture_rad))
     targets = jnp.asarray(hand + np.array([[0.05, 0.0], [0.0, 0.05]]), P.dtype)
     task = tasks.ClosedLoopTask(P, reference.dls_policy(P), f, jaxarm.rest_state(P), targets, steps=4,
                                 hold_steps=2, tolerance_m=0.01, cap_m=0.1)
+    return f, nets, targets, task
+
+
+def test_closed_loop_fitness_matches_the_loop_and_the_formula():
+    weights = np.zeros((3, 4, 9), np.float32)
+    weights[1, 3] = 0.5  # constant excitation 0.05 on every muscle (bias node weight)
+    weights[2, 0, 0] = 1.0  # shoulder flexor driven by the commanded shoulder rotation
+    f, nets, targets, task = closed_loop_case(weights)
     fitness = task(nets)
     # genome 0 never excites a muscle: the arm stays at rest, 5 cm from both targets
     assert fitness[0] == pytest.approx(1 / (1 + 5.0), rel=1e-4)
@@ -89,15 +96,10 @@ def test_closed_loop_fitness_matches_the_loop_and_the_formula():
 
 
 def test_closed_loop_refinement_loss_is_the_fitness_cost_and_has_the_finite_difference_gradient():
-    f = features.AngleActivationFeatures.for_arm(P, inputs=("dtheta",), excitation_scale=0.1)
     weights = np.zeros((1, 4, 9), np.float32)
     weights[0, 3] = 0.3  # constant excitation 0.03 on every muscle
     weights[0, 0, 0] = 1.0  # shoulder flexor driven by the commanded shoulder rotation
-    nets = linear_population(weights, "relu")
-    hand = np.asarray(jaxarm.endpoint(P, P.reference_posture_rad))
-    targets = jnp.asarray(hand + np.array([[0.05, 0.0], [0.0, 0.05]]), P.dtype)
-    task = tasks.ClosedLoopTask(P, reference.dls_policy(P), f, jaxarm.rest_state(P), targets, steps=4,
-                                hold_steps=2, tolerance_m=0.01, cap_m=0.1)
+    _, nets, _, task = closed_loop_case(weights)
     refinement = task.refinement()
     # one compiled program for the loss and its gradient (the finite differences use its loss)
     loss_and_gradient = jax.jit(jax.value_and_grad(
