@@ -102,9 +102,10 @@ def reach_sequence(p, tracks, target, partial_steps: int, folder) -> list[pathli
     return paths
 
 
-def fitness_curves(histories: dict, path) -> pathlib.Path:
+def fitness_curves(histories: dict, path, refined: dict | None = None) -> pathlib.Path:
     """Best and mean fitness per generation of each controller: histories {name: rows}, a row per generation
-    with generation, best_fitness, mean_fitness, stage (as in CONTROLLER.history.json)."""
+    with generation, best_fitness, mean_fitness, stage (as in CONTROLLER.history.json); refined {name:
+    fitness}: a controller refined by gradient after its last generation, marked there with that fitness."""
     figure = Figure(figsize=(5.2 * len(histories), 3.8))
     for column, (name, rows) in enumerate(histories.items()):
         ax = figure.add_subplot(1, len(histories), column + 1)
@@ -112,6 +113,9 @@ def fitness_curves(histories: dict, path) -> pathlib.Path:
         as_float = lambda key: np.array([np.nan if r[key] is None else r[key] for r in rows], np.float64)
         ax.plot(generation, as_float("best_fitness"), color="tab:red", label="best")
         ax.plot(generation, as_float("mean_fitness"), color="tab:blue", label="mean")
+        if name in (refined or {}):
+            ax.plot([generation[-1]], [refined[name]], marker="*", markersize=11, color="tab:green", linestyle="",
+                    label="refined by gradient")
         stages = [(i, r["stage"]) for i, r in enumerate(rows) if i == 0 or r["stage"] != rows[i - 1]["stage"]]
         for i, stage in stages:
             ax.axvline(generation[i] - 0.5, color="grey", linestyle=":", linewidth=1)

@@ -503,7 +503,9 @@ def draw_figures(rf: RunFolder, config, p) -> dict:
                "none: skipped")
     trained = [name for name, _, _ in controllers(config)]
     histories = {name: read_json(rf.path / "controllers" / f"{name}.history.json") for name in trained}
-    paths.append(figures.fitness_curves(histories, out / "fitness_curves.png"))
+    refined = {name: r["training_fitness_after"] for name in trained
+               if (r := rf.metrics["controllers"][name].get("refine")) and r["accepted"]}
+    paths.append(figures.fitness_curves(histories, out / "fitness_curves.png", refined))
     for name in trained:
         genome_path, features_path = controller_files(rf.path, name)
         paths.append(figures.network(load_genome(genome_path), load_features(features_path),

@@ -74,7 +74,7 @@ def test_fitness_curves_and_reach_errors(tmp_path):
     rows += [{"generation": g, "best_fitness": None if g == 5 else 0.2, "mean_fitness": 0.1,
               "stage": "pa.1_closed_loop"} for g in range(5, 8)]
     assert_png(figures.fitness_curves({"position_angle": rows, "angle_activation_working": rows[:3]},
-                                      tmp_path / "fitness.png"))
+                                      tmp_path / "fitness.png", refined={"angle_activation_working": 0.6}))
     rng = np.random.default_rng(0)
     errors = {"reference": np.geomspace(0.2, 1e-3, 20)[:, None] * rng.uniform(0.5, 2.0, (1, 30)),
               "neat_pa+classical": np.full((20, 30), 0.05)}

@@ -12,8 +12,9 @@ import pytest
 from jaxneat import NEAT, ConfigError, NEATConfig, compile_networks
 from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Population
 from jaxneat.network import with_parameters
+from jaxneat.recurrent import compile_recurrent, recurrent_state, recurrent_step
 from jaxneat.refine import (
-    gradient_masks, refine, refine_genome, refine_population, regression_refinement, select, weighted_mse,
+    Refinement, gradient_masks, refine, refine_genome, refine_population, regression_refinement, select, weighted_mse,
 )
 
 TOPOLOGY = ("node_id", "node_kind", "node_activation", "node_response", "node_valid", "conn_in", "conn_out",
@@ -164,6 +165,37 @@ def test_one_genome_refined_with_clipping_follows_optax_clip_then_adam(evolved):
     np.testing.assert_allclose(refined.node_bias, np.asarray(params[1])[0, :n], rtol=0, atol=1e-5)
     unclipped = refine_genome(neat, genome, refinement, min_batch=1)
     assert np.abs(unclipped.conn_weight - refined.conn_weight).max() > 1e-3
+
+
+def sequence_loss(nets, data):
+    """Per-genome squared error of a recurrent net stepped through x (T, S, I) against y (T, S, O)."""
+    x, y = data
+
+    def step(state, inputs_and_targets):
+        inputs, targets = inputs_and_targets
+        state, out = recurrent_step(nets, state, inputs)
+        return state, jnp.sum(jnp.square(out - targets), axis=(-2, -1))
+
+    return jnp.sum(jax.lax.scan(step, recurrent_state(nets, x.shape[1:2]), (x, y))[1], axis=0)
+
+
+def test_a_recurrent_genome_is_refined_through_its_steps():
+    """refine_genome on a recurrent config: the genome is compiled as RecurrentNetworks, the loss through three
+    steps falls, the topology stays."""
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-1, 1, (3, 16, 3)).astype(np.float32)
+    y = np.tanh(np.cumsum(x[..., :2], axis=0)).astype(np.float32)
+    neat = NEAT(_config(feed_forward=False, refine_steps=20, refine_learning_rate=0.05))
+    genome = neat.init(1).population.genome(0)
+    refinement = Refinement(sequence_loss, (jnp.asarray(x), jnp.asarray(y)))
+    population = Population.from_genomes([genome])
+    before = float(sequence_loss(compile_recurrent(population, neat.activations), refinement.data)[0])
+    refined = refine_genome(neat, genome, refinement, min_batch=1)
+    after = float(sequence_loss(compile_recurrent(Population.from_genomes([refined]), neat.activations),
+                                refinement.data)[0])
+    assert after < 0.9 * before
+    for name in ("node_id", "node_kind", "conn_in", "conn_out", "conn_enabled", "conn_innovation"):
+        np.testing.assert_array_equal(getattr(refined, name), getattr(genome, name), err_msg=name)
 
 
 def test_masks_cover_hidden_and_output_nodes_only(evolved):

@@ -23,6 +23,12 @@ def without_times(value):
     return value
 
 
+# The uninterrupted and resumed smoke runs end with a gradient refinement of the Angle-Activation net on 3
+# reaches of its own.
+REFINE = ["controllers.angle_activation_working.refine.steps=3", "datasets.closed_loop_refinement.n_long=1",
+          "datasets.closed_loop_refinement.n_short=2"]
+
+
 def start(folder, text, resume=False, assignments=()):
     assignments = ["figures.enabled=false", *assignments]  # figures: tests/test_cli.py
     config = experiment_config.resolve(text, assignments=assignments)
@@ -41,9 +47,32 @@ def results(folder):
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     folder = tmp_path_factory.mktemp("straight")
-    start(folder, SMOKE.read_text())
+    start(folder, SMOKE.read_text(), assignments=REFINE)
     runner.run(folder, echo=lambda line: None)
-    return results(folder)
+    return (*results(folder), folder)
+
+
+def test_the_refinement_keeps_the_topology_and_the_better_net(uninterrupted):
+    from jaxneat import load_genome
+
+    folder = uninterrupted[2]
+    evolved = load_genome(folder / "controllers" / "angle_activation_working.0_closed_loop.genome.json")
+    refined = load_genome(folder / "controllers" / "angle_activation_working.refine.genome.json")
+    record = json.loads((folder / "controllers" / "angle_activation_working.refine.json").read_text())
+    for name in ("node_id", "node_kind", "node_activation", "conn_in", "conn_out", "conn_enabled", "conn_innovation"):
+        np.testing.assert_array_equal(getattr(refined, name), getattr(evolved, name), err_msg=name)
+    assert np.abs(refined.conn_weight - evolved.conn_weight).max() > 0 and record["reaches"] == 3
+    assert record["accepted"] == (record["fitness_after"] > record["fitness_before"])
+    controller = load_genome(folder / "controllers" / "angle_activation_working.genome.json")
+    np.testing.assert_array_equal(controller.conn_weight, (refined if record["accepted"] else evolved).conn_weight)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["controllers"]["angle_activation_working"]["refine"] == record
+    assert "  then 3 gradient steps: fitness " in runfolder.summary(folder)
+    # held-out targets stay away from the refinement's reaches as from the training reaches
+    refinement_targets = datasets.Dataset.load(folder / "datasets" / "closed_loop_refinement").targets
+    held_out = np.asarray(metrics["evaluation"]["targets_m"])
+    assert np.linalg.norm(held_out[:, None] - refinement_targets[None], axis=-1).min() >= \
+        runner.config_as_run(folder).evaluation.min_distance_m
 
 
 # Generations 1-3: PA stage 0, 4-5: PA stage 1, 6-7: AA closed loop; checkpoints every 2 generations. Stopping
@@ -53,12 +82,12 @@ def uninterrupted(tmp_path_factory):
 @pytest.mark.parametrize("stop", [2, 3, 4, 6])
 def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted, stop):
     text = SMOKE.read_text()
-    start(tmp_path, text)
+    start(tmp_path, text, assignments=REFINE)
     with pytest.raises(runfolder.Interrupted):
         runner.run(tmp_path, echo=lambda line: None, stop_after_generations=stop)
     assert not json.loads((tmp_path / "metrics.json").read_text())["complete"]
     lines = []
-    start(tmp_path, text, resume=True)
+    start(tmp_path, text, resume=True, assignments=REFINE)
     runner.run(tmp_path, echo=lines.append)
     assert "stage datasets.position_angle: done before, skipped" in lines
     if stop == 2:
@@ -70,16 +99,12 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, uninte
 
 
 # A recurrent Angle-Activation network on the smoke config, cut down to 1 Position-Angle generation and 3
-# closed-loop ones (checkpoints every 2), then refined by gradient on 3 other reaches: stopping after 3
-# generations resumes from its mid-stage checkpoint.
+# closed-loop ones (checkpoints every 2): stopping after 3 generations resumes from its mid-stage checkpoint.
 RECURRENT = [
     "controllers.angle_activation_working.recurrent=true",
     'controllers.position_angle.stages=[{fitness = "regression", generations = 1}]',
     'controllers.angle_activation_working.stages=[{fitness = "closed_loop", generations = 3, steps = 6, '
     'hold_steps = 3, position_angle = "neat"}]',
-    "controllers.angle_activation_working.refine.steps=3",
-    "datasets.closed_loop_refinement.n_long=1",
-    "datasets.closed_loop_refinement.n_short=2",
 ]
 
 
@@ -104,26 +129,9 @@ def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterru
     assert json.loads((straight / "controllers" / "position_angle.genome.json").read_text())["network"] == \
         "feed_forward"
     load_genome(straight / "controllers" / "angle_activation_working.genome.json")  # validates as recurrent
-    # the refinement: the evolved topology with other weights, kept as the controller only if it scores higher
-    evolved = load_genome(straight / "controllers" / "angle_activation_working.0_closed_loop.genome.json")
-    refined = load_genome(straight / "controllers" / "angle_activation_working.refine.genome.json")
-    record = json.loads((straight / "controllers" / "angle_activation_working.refine.json").read_text())
-    for name in ("node_id", "node_kind", "node_activation", "conn_in", "conn_out", "conn_enabled", "conn_innovation"):
-        np.testing.assert_array_equal(getattr(refined, name), getattr(evolved, name), err_msg=name)
-    assert np.abs(refined.conn_weight - evolved.conn_weight).max() > 0 and record["reaches"] == 3
-    assert record["accepted"] == (record["fitness_after"] > record["fitness_before"])
-    controller = load_genome(straight / "controllers" / "angle_activation_working.genome.json")
-    np.testing.assert_array_equal(controller.conn_weight, (refined if record["accepted"] else evolved).conn_weight)
-    assert metrics_refine(straight) == record
-    assert "  then 3 gradient steps: fitness " in runfolder.summary(straight)
     metrics = json.loads((straight / "metrics.json").read_text())
     evaluated = metrics["reach"]["neat_pa+neat_aa_working"]
     assert evaluated["summary"]["n"] == 3
-    # held-out targets stay away from the refinement's reaches as from the training reaches
-    refinement_targets = datasets.Dataset.load(straight / "datasets" / "closed_loop_refinement").targets
-    held_out = np.asarray(metrics["evaluation"]["targets_m"])
-    assert np.linalg.norm(held_out[:, None] - refinement_targets[None], axis=-1).min() >= \
-        runner.config_as_run(straight).evaluation.min_distance_m
     # the reach command's policy (loaded genome, one network) on the evaluation's batch of targets: the same
     # reaches; float32 rounding of another batch layout, as in tests/test_cli.py
     config = runner.config_as_run(straight)
@@ -131,10 +139,6 @@ def test_a_recurrent_angle_activation_run_evaluates_and_resumes_to_the_uninterru
     again = reach_experiment.reach_targets(straight, targets)
     for row, expected in zip(again["targets"], evaluated["targets"]):
         assert row["final_error_m"] == pytest.approx(expected["final_error_m"], rel=1e-5, abs=1e-7)
-
-
-def metrics_refine(folder):
-    return json.loads((folder / "metrics.json").read_text())["controllers"]["angle_activation_working"]["refine"]
 
 
 def test_resume_refuses_another_config(tmp_path):
