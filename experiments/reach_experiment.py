@@ -546,13 +546,13 @@ def run_reach(rf: RunFolder, config, budget) -> None:
         if not features_path.exists():
             save_features(rf.file("controllers", features_path.name), make_features(name, config, p))
         features = load_features(features_path)
-        train(rf, name, controller.neat_config(f"controllers.{name}"), controller.stages,
+        neat = controller.neat_config(f"controllers.{name}")
+        train(rf, name, neat, controller.stages,
               lambda stage, name=name, features=features: make_task(rf, config, p, name, features, stage),
               seed, config.run.checkpoint_every, budget)
         if controller.refine.steps:
             last = controller.stages[-1]
-            refine_controller(rf, name, controller.neat_config(f"controllers.{name}"), controller.refine,
-                              stage_key(len(controller.stages) - 1, last),
+            refine_controller(rf, name, neat, controller.refine, stage_key(len(controller.stages) - 1, last),
                               {kind: make_task(rf, config, p, name, features, last, reaches)
                                for kind, reaches in (("refinement", "closed_loop_refinement"),
                                                      ("training", "closed_loop_reaches"))})
