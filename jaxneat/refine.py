@@ -122,18 +122,21 @@ def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weigh
     def losses(params):
         return loss_fn(with_parameters(nets, *params), data)
 
-    def step(carry, _):
+    # The loss before each update is the value of its gradient's evaluation; one more evaluation, whose
+    # update is not applied, gives the loss after the last step. So the compiled program holds the loss once
+    # (inside its gradient), not twice more for the losses before and after.
+    def step(carry, index):
         params, opt_state = carry
-        loss, grads = jax.value_and_grad(lambda q: jnp.sum(losses(q)))(params)
+        (_, loss), grads = jax.value_and_grad(lambda q: (jnp.sum(l := losses(q)), l), has_aux=True)(params)
         grads = jax.tree.map(lambda g, m: jnp.where(m, g, 0.0), grads, masks)
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        params = jax.tree.map(lambda q, u, m, r: jnp.where(m, jnp.clip(q + u, r[0], r[1]), q),
+        apply = index < steps  # the extra evaluation's update is not applied (its optimizer state is dropped)
+        params = jax.tree.map(lambda q, u, m, r: jnp.where(m & apply, jnp.clip(q + u, r[0], r[1]), q),
                               params, updates, masks, ranges)
         return (params, opt_state), loss
 
-    before = losses(params)
-    (params, _), _ = jax.lax.scan(step, (params, optimizer.init(params)), None, length=steps)
-    return params[0], params[1], before, losses(params)
+    (params, _), loss = jax.lax.scan(step, (params, optimizer.init(params)), jnp.arange(steps + 1))
+    return params[0], params[1], loss[0], loss[-1]
 
 
 def _compiled(population: Population, config, activations, depth_capacity):
