@@ -383,8 +383,9 @@ def load_features(path):
     return features_from_dict(read_json(path))
 
 
-def policy(folder, config, p, source: str):
-    """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run."""
+def policy(folder, config, p, source: str, chosen=None):
+    """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run; `genome_path`: another genome
+    of the same controller (e.g. the best of a training stage) in place of the controller's."""
     if source == "dls":
         d = config.datasets.position_angle
         return reference.dls_policy(p, math.radians(d.max_step_deg), d.damping_m)
@@ -395,7 +396,8 @@ def policy(folder, config, p, source: str):
     if not genome_path.exists() or not features_path.exists():
         raise RunError(f"{source}: the run in {folder} has no trained {name} controller ({genome_path})")
     controller = getattr(config.controllers, name)
-    net = single_network(load_genome(genome_path), controller.neat_config(f"controllers.{name}"))
+    genome = load_genome(genome_path if chosen is None else chosen)
+    net = single_network(genome, controller.neat_config(f"controllers.{name}"))
     return control.network_policy(net, load_features(features_path), p)
 
 
@@ -446,10 +448,8 @@ def evaluate(rf: RunFolder, config, p) -> dict:
     ev = config.evaluation
     targets, starts = evaluation_targets(rf, config, p)
     n = len(targets)
-    all_targets = np.concatenate([np.tile(targets, (len(starts), 1)), figure_target(p, config)[None]])
-    theta = np.concatenate([np.repeat(starts, n, axis=0), np.asarray(p.reference_posture_rad)[None]])
-    start = jaxarm.ArmState(jnp.asarray(theta, p.dtype), jnp.zeros((len(theta), 3), p.dtype),
-                            jnp.zeros((len(theta), 9), p.dtype))
+    start, all_targets = reach_metrics.evaluation_reaches(p, targets, starts, figure_target(p, config))
+    theta = np.asarray(start.theta)
     held_out = slice(0, len(all_targets) - 1)
     parts = [combination_parts(c) for c in ev.combinations]
     stages = {source: policy(rf.path, config, p, source) for pair in parts for source in pair}

@@ -182,6 +182,19 @@ def start_postures(p, n, seed=STARTS_SEED, range_fraction=0.7, include_reference
     return random
 
 
+def evaluation_reaches(p, targets, starts, extra_target):
+    """The batch of a run's evaluation: every start posture (k, 3) rad to every held-out target (n, 2) m,
+    start-major (reach i: start i // n, target i % n), then one reach from the reference posture to
+    `extra_target` (2,) m (the figures' reach); all from rest. Returns (start ArmState, targets (k n + 1, 2))."""
+    targets, starts = np.asarray(targets, np.float64), np.asarray(starts, np.float64)
+    n = len(targets)
+    all_targets = np.concatenate([np.tile(targets, (len(starts), 1)), np.asarray(extra_target, np.float64)[None]])
+    theta = np.concatenate([np.repeat(starts, n, axis=0), np.asarray(p.reference_posture_rad)[None]])
+    start = jaxarm.ArmState(jnp.asarray(theta, p.dtype), jnp.zeros((len(theta), 3), p.dtype),
+                            jnp.zeros((len(theta), 9), p.dtype))
+    return start, all_targets
+
+
 def summary_line(result: dict) -> str:
     """One combination's evaluation result (metrics.json `reach`) on one line, every number (log.txt)."""
     if "error" in result:

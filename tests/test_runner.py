@@ -10,6 +10,7 @@ import pytest
 from experiments import config as experiment_config
 from experiments import datasets, reach_experiment, runfolder, training
 from experiments import runner
+from experiments.studies import refinement
 
 SMOKE = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs" / "smoke.toml"
 TIMES = ("wall_s", "eval_s", "reproduction_s", "train_wall_s", "eval_seconds", "reproduction_seconds")
@@ -73,6 +74,21 @@ def test_the_refinement_keeps_the_topology_and_the_better_net(uninterrupted):
     held_out = np.asarray(metrics["evaluation"]["targets_m"])
     assert np.linalg.norm(held_out[:, None] - refinement_targets[None], axis=-1).min() >= \
         runner.config_as_run(folder).evaluation.min_distance_m
+
+
+def test_the_refinement_study_reruns_the_controllers_evaluation_and_the_evolved_net(uninterrupted, capsys):
+    folder = uninterrupted[2]
+    result = refinement.compare(folder)
+    evaluated = json.loads((folder / "metrics.json").read_text())["reach"]["neat_pa+neat_aa_working"]["summary"]
+    assert set(result["controller"]) == set(evaluated) and result["controller"]["n"] == evaluated["n"] == 3
+    for key, value in evaluated.items():  # the run's own evaluation, from its files (another program)
+        assert result["controller"][key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+    # the evolved net is another net exactly when the refined one was kept
+    assert (result["evolved"] != result["controller"]) == result["refine"]["accepted"]
+    refinement.main([str(folder)])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "neat_pa + angle_activation_working, on each seed's held-out evaluation reaches"
+    assert lines[2].split("|")[0].strip() == "0" and lines[2].split("|")[-1].strip() == str(result["refine"]["accepted"])
 
 
 # Generations 1-3: PA stage 0, 4-5: PA stage 1, 6-7: AA closed loop; checkpoints every 2 generations. Stopping
