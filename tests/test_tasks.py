@@ -96,7 +96,8 @@ def test_closed_loop_fitness_matches_the_loop_and_the_formula():
 
 
 def test_closed_loop_refinement_loss_is_the_fitness_cost_and_has_the_finite_difference_gradient():
-    weights = np.zeros((1, 4, 9), np.float32)
+    # three genomes, as in the test above, so that task(nets) is the program it compiled; genome 0 is checked
+    weights = np.zeros((3, 4, 9), np.float32)
     weights[0, 3] = 0.3  # constant excitation 0.03 on every muscle
     weights[0, 0, 0] = 1.0  # shoulder flexor driven by the commanded shoulder rotation
     _, nets, _, task = closed_loop_case(weights)
