@@ -88,7 +88,8 @@ def test_the_refinement_study_reruns_the_controllers_evaluation_and_the_evolved_
     refinement.main([str(folder)])
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "neat_pa + angle_activation_working, on each seed's held-out evaluation reaches"
-    assert lines[2].split("|")[0].strip() == "0" and lines[2].split("|")[-1].strip() == str(result["refine"]["accepted"])
+    seed_row = [cell.strip() for cell in lines[2].split("|")]
+    assert seed_row[0] == "0" and seed_row[-1] == str(result["refine"]["accepted"])
 
 
 # Generations 1-3: PA stage 0, 4-5: PA stage 1, 6-7: AA closed loop; checkpoints every 2 generations. Stopping

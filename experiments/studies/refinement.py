@@ -47,7 +47,9 @@ def compare(folder, controller: str = "angle_activation_working", position_angle
     evolved_path = folder / "controllers" / f"{controller}.{stage_key(len(stages) - 1, stages[-1])}.genome.json"
     p = arm_params(config)
     ev = config.evaluation
-    evaluation = read_json(folder / METRICS)["evaluation"]
+    evaluation = read_json(folder / METRICS).get("evaluation")
+    if evaluation is None:
+        raise RunError(f"{folder}: not evaluated yet (its evaluate stage has not run; resume the run to finish it)")
     start, targets = reach_metrics.evaluation_reaches(p, evaluation["targets_m"], evaluation["start_postures_rad"],
                                                       figure_target(p, config))
     source = next(name for name, c in AA_SOURCES.items() if c == controller)
@@ -70,7 +72,8 @@ def main(argv=None) -> None:
     parser.add_argument("--position-angle", default="neat_pa", choices=sorted(PA_SOURCES))
     args = parser.parse_args(argv)
     try:
-        rows = [(seed, compare(folder, args.controller, args.position_angle)) for seed, folder in seed_folders(args.run_dir)]
+        rows = [(seed, compare(folder, args.controller, args.position_angle))
+                for seed, folder in seed_folders(args.run_dir)]
     except RunError as error:
         sys.exit(f"python -m experiments.studies.refinement: error: {error}")
     print(f"{args.position_angle} + {args.controller}, on each seed's held-out evaluation reaches")
