@@ -384,8 +384,8 @@ def load_features(path):
 
 
 def policy(folder, config, p, source: str, chosen=None):
-    """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run; `genome_path`: another genome
-    of the same controller (e.g. the best of a training stage) in place of the controller's."""
+    """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run; `chosen`: the path of another genome
+    of the same controller (e.g. the best of a training stage) to use in place of the controller's."""
     if source == "dls":
         d = config.datasets.position_angle
         return reference.dls_policy(p, math.radians(d.max_step_deg), d.damping_m)

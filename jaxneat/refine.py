@@ -119,15 +119,16 @@ def _adam(nets, conn_mask, node_mask, data, loss_fn, steps, learning_rate, weigh
     masks = (conn_mask, node_mask)
     ranges = (weight_range, bias_range)
 
-    def losses(params):
-        return loss_fn(with_parameters(nets, *params), data)
+    def total(params):  # the summed loss to differentiate, and every genome's
+        per_genome = loss_fn(with_parameters(nets, *params), data)
+        return jnp.sum(per_genome), per_genome
 
     # The loss before each update is the value of its gradient's evaluation; one more evaluation, whose
     # update is not applied, gives the loss after the last step. So the compiled program holds the loss once
     # (inside its gradient), not twice more for the losses before and after.
     def step(carry, index):
         params, opt_state = carry
-        (_, loss), grads = jax.value_and_grad(lambda q: (jnp.sum(l := losses(q)), l), has_aux=True)(params)
+        (_, loss), grads = jax.value_and_grad(total, has_aux=True)(params)
         grads = jax.tree.map(lambda g, m: jnp.where(m, g, 0.0), grads, masks)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         apply = index < steps  # the extra evaluation's update is not applied (its optimizer state is dropped)
