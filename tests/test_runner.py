@@ -80,9 +80,8 @@ def test_the_refinement_study_reruns_the_controllers_evaluation_and_the_evolved_
     folder = uninterrupted[2]
     result = refinement.compare(folder)
     evaluated = json.loads((folder / "metrics.json").read_text())["reach"]["neat_pa+neat_aa_working"]["summary"]
-    assert set(result["controller"]) == set(evaluated) and result["controller"]["n"] == evaluated["n"] == 3
-    for key, value in evaluated.items():  # the run's own evaluation, from its files (another program)
-        assert result["controller"][key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+    # the run's own evaluation, from its files: the same program, shapes and device, so the same bits
+    assert result["controller"] == evaluated and evaluated["n"] == 3
     # the evolved net is another net exactly when the refined one was kept
     assert (result["evolved"] != result["controller"]) == result["refine"]["accepted"]
     refinement.main([str(folder)])

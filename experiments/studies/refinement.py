@@ -4,8 +4,9 @@ where the refinement did not score higher), each with the run's Position-Angle s
 run's own evaluation (its held-out targets from its start postures, read from its metrics.json).
 
 Prints per seed held % and median error of both, and the mean with the half width of the 95 % t interval
-over seeds (`experiments.stats.mean_ci`). The controller's row is the run's own evaluation, run again from
-the saved files (another compiled program, so equal to float rounding).
+over seeds (`experiments.stats.mean_ci`). Both nets run in the program of the run's evaluation (its pairs, as
+it built them), so the controller's row is the run's own evaluation again, to the bit on the machine and
+versions the run was made with.
 
     python -m experiments.studies.refinement RUN_DIR [--controller angle_activation_working] [--position-angle neat_pa]
 """
@@ -19,8 +20,8 @@ import sys
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import control, reach_metrics, seeds
-from experiments.reach_experiment import AA_SOURCES, PA_SOURCES, config_of, figure_target, policy
+from experiments import compile_cache, control, reach_metrics, seeds
+from experiments.reach_experiment import AA_SOURCES, PA_SOURCES, combination_parts, config_of, figure_target, policy
 from experiments.runfolder import METRICS, RunError, read_json
 from experiments.stats import mean_ci
 from experiments.training import arm_params, stage_key
@@ -53,11 +54,19 @@ def compare(folder, controller: str = "angle_activation_working", position_angle
     start, targets = reach_metrics.evaluation_reaches(p, evaluation["targets_m"], evaluation["start_postures_rad"],
                                                       figure_target(p, config))
     source = next(name for name, c in AA_SOURCES.items() if c == controller)
-    pa = policy(folder, config, p, position_angle)
-    nets = (policy(folder, config, p, source, chosen=evolved_path), policy(folder, config, p, source))
+    # The pairs of the run's evaluation, as it built them (`reach_experiment.evaluate`), so that the evolved
+    # net runs in the evaluation's compiled program with its own parameters, and the controller reruns it.
+    parts = [combination_parts(c) for c in ev.combinations]
+    if (position_angle, source) not in parts:  # a pair the run did not evaluate: a program of its own
+        parts.append((position_angle, source))
+    stages = {name: policy(folder, config, p, name) for pair in parts for name in pair}
+    nets = {"evolved": policy(folder, config, p, source, chosen=evolved_path), "controller": stages[source]}
     held_out = slice(0, len(targets) - 1)  # the last reach is the figures' one, as in the evaluation
     result = {"refine": read_json(record_path)}
-    for label, (pa_stage, aa_stage) in zip(("evolved", "controller"), control.as_one_program([(pa, n) for n in nets])):
+    for label, net in nets.items():
+        variant = dict(stages, **{source: net})
+        pa_stage, aa_stage = control.as_one_program([(variant[a], variant[b]) for a, b in parts])[
+            parts.index((position_angle, source))]
         traj = control.run_reaches(p, pa_stage, aa_stage, start, jnp.asarray(targets, p.dtype), ev.steps, ev.epsilon_m)
         traj = type(traj)(*(np.asarray(field)[:, held_out] for field in traj))
         result[label] = reach_metrics.reach_metrics(traj, targets[held_out], ev.hold_steps, ev.tolerance_m)["summary"]
@@ -70,7 +79,9 @@ def main(argv=None) -> None:
     parser.add_argument("--controller", default="angle_activation_working",
                         choices=("angle_activation_working", "angle_activation_recurrent"))
     parser.add_argument("--position-angle", default="neat_pa", choices=sorted(PA_SOURCES))
+    compile_cache.add_argument(parser)
     args = parser.parse_args(argv)
+    compile_cache.configure(args)
     try:
         rows = [(seed, compare(folder, args.controller, args.position_angle))
                 for seed, folder in seed_folders(args.run_dir)]
