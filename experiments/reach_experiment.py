@@ -440,6 +440,13 @@ def figure_target(p, config):
     return np.asarray(jaxarm.endpoint(p, p.reference_posture_rad), np.float64) + np.asarray(config.figures.target_offset_m)
 
 
+def evaluation_pairs(folder, config, p, parts, replaced=None):
+    """The policy pairs of `parts` ((PA, AA) sources) as the evaluation runs them: one compiled program for all
+    (`control.as_one_program`). `replaced`: {source: policy} to run in place of those sources' stages."""
+    stages = {source: policy(folder, config, p, source) for pair in parts for source in pair} | (replaced or {})
+    return control.as_one_program([(stages[pa], stages[aa]) for pa, aa in parts])
+
+
 def evaluate(rf: RunFolder, config, p) -> dict:
     """Closed-loop reaching of every combination from every start posture to every held-out target, every
     combination the same compiled program (`control.as_one_program`). The reach of Figs. 8-10 (from rest at
@@ -449,11 +456,9 @@ def evaluate(rf: RunFolder, config, p) -> dict:
     targets, starts = evaluation_targets(rf, config, p)
     n = len(targets)
     start, all_targets = reach_metrics.evaluation_reaches(p, targets, starts, figure_target(p, config))
-    theta = np.asarray(start.theta)
     held_out = slice(0, len(all_targets) - 1)
     parts = [combination_parts(c) for c in ev.combinations]
-    stages = {source: policy(rf.path, config, p, source) for pair in parts for source in pair}
-    pairs = control.as_one_program([(stages[pa], stages[aa]) for pa, aa in parts])
+    pairs = evaluation_pairs(rf.path, config, p, parts)
     results = {}
     for combination, (pa, aa) in zip(ev.combinations, pairs):  # one compile in all: the first call's
         begin = time.perf_counter()
@@ -462,7 +467,7 @@ def evaluate(rf: RunFolder, config, p) -> dict:
         figure_reach = type(traj)(*(field[:, -1] for field in traj))
         traj = type(traj)(*(field[:, held_out] for field in traj))
         save_npz(rf.file("evaluation", f"{combination}.npz"), error_m=traj.error_m, speed_mps=traj.speed_mps,
-                  figure_theta=np.concatenate([theta[-1:], figure_reach.theta]),
+                  figure_theta=np.concatenate([np.asarray(start.theta[-1:]), figure_reach.theta]),
                   figure_activation=np.concatenate([np.zeros((1, 9)), figure_reach.activation]))
         try:
             metrics = reach_metrics.reach_metrics(traj, all_targets[held_out], ev.hold_steps, ev.tolerance_m)

@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import compile_cache, control, reach_metrics, seeds
-from experiments.reach_experiment import AA_SOURCES, PA_SOURCES, combination_parts, config_of, figure_target, policy
+from experiments.reach_experiment import (AA_SOURCES, PA_SOURCES, combination_parts, config_of, evaluation_pairs,
+                                          figure_target, policy)
 from experiments.runfolder import METRICS, RunError, read_json
 from experiments.stats import mean_ci
 from experiments.training import arm_params, stage_key
@@ -54,19 +55,17 @@ def compare(folder, controller: str = "angle_activation_working", position_angle
     start, targets = reach_metrics.evaluation_reaches(p, evaluation["targets_m"], evaluation["start_postures_rad"],
                                                       figure_target(p, config))
     source = next(name for name, c in AA_SOURCES.items() if c == controller)
-    # The pairs of the run's evaluation, as it built them (`reach_experiment.evaluate`), so that the evolved
-    # net runs in the evaluation's compiled program with its own parameters, and the controller reruns it.
+    # The pairs of the run's evaluation (`reach_experiment.evaluation_pairs`): the evolved net runs in the
+    # evaluation's compiled program with its own parameters, and the controller reruns it.
     parts = [combination_parts(c) for c in ev.combinations]
     if (position_angle, source) not in parts:  # a pair the run did not evaluate: a program of its own
         parts.append((position_angle, source))
-    stages = {name: policy(folder, config, p, name) for pair in parts for name in pair}
-    nets = {"evolved": policy(folder, config, p, source, chosen=evolved_path), "controller": stages[source]}
+    index = parts.index((position_angle, source))
+    evolved = policy(folder, config, p, source, chosen=evolved_path)
     held_out = slice(0, len(targets) - 1)  # the last reach is the figures' one, as in the evaluation
     result = {"refine": read_json(record_path)}
-    for label, net in nets.items():
-        variant = dict(stages, **{source: net})
-        pa_stage, aa_stage = control.as_one_program([(variant[a], variant[b]) for a, b in parts])[
-            parts.index((position_angle, source))]
+    for label, replaced in (("evolved", {source: evolved}), ("controller", None)):
+        pa_stage, aa_stage = evaluation_pairs(folder, config, p, parts, replaced)[index]
         traj = control.run_reaches(p, pa_stage, aa_stage, start, jnp.asarray(targets, p.dtype), ev.steps, ev.epsilon_m)
         traj = type(traj)(*(np.asarray(field)[:, held_out] for field in traj))
         result[label] = reach_metrics.reach_metrics(traj, targets[held_out], ev.hold_steps, ev.tolerance_m)["summary"]
