@@ -383,9 +383,10 @@ def load_features(path):
     return features_from_dict(read_json(path))
 
 
-def policy(folder, config, p, source: str, chosen=None):
+def policy(folder, config, p, source: str, chosen=None, own_size=False):
     """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run; `chosen`: the path of another genome
-    of the same controller (e.g. the best of a training stage) to use in place of the controller's."""
+    of the same controller (e.g. the best of a training stage) to use in place of the controller's; `own_size`: as
+    for `training.single_network`."""
     if source == "dls":
         d = config.datasets.position_angle
         return reference.dls_policy(p, math.radians(d.max_step_deg), d.damping_m)
@@ -397,7 +398,7 @@ def policy(folder, config, p, source: str, chosen=None):
         raise RunError(f"{source}: the run in {folder} has no trained {name} controller ({genome_path})")
     controller = getattr(config.controllers, name)
     genome = load_genome(genome_path if chosen is None else chosen)
-    net = single_network(genome, controller.neat_config(f"controllers.{name}"))
+    net = single_network(genome, controller.neat_config(f"controllers.{name}"), own_size)
     return control.network_policy(net, load_features(features_path), p)
 
 
@@ -412,7 +413,7 @@ def make_task(rf: RunFolder, config, p, name: str, features, stage, reaches="clo
         dataset = _dataset(rf, _REGRESSION_SET[name])
         weights = tasks.near_target_weights(dataset, boost=stage.near_target_boost) if stage.near_target_boost else None
         return tasks.RegressionTask(dataset, features, weights=weights, chunk_size=stage.chunk_size, p=p)
-    position_angle = policy(rf.path, config, p, "dls" if stage.position_angle == "dls" else "neat_pa")
+    position_angle = policy(rf.path, config, p, "dls" if stage.position_angle == "dls" else "neat_pa", own_size=True)
     return tasks.ClosedLoopTask.from_dataset(p, position_angle, features, _dataset(rf, reaches),
                                              steps=stage.steps, epsilon_m=stage.epsilon_m,
                                              hold_steps=stage.hold_steps, tolerance_m=stage.tolerance_m,

@@ -226,7 +226,14 @@ def controller_metrics(rf: RunFolder, name: str, controller) -> dict:
     }
 
 
-def single_network(genome, neat_config):
+def single_network(genome, neat_config, own_size=False):
     """The compiled network of one genome without the population axis: `jaxneat.network.Networks`, or
-    `jaxneat.recurrent.RecurrentNetworks` for a recurrent config."""
-    return genome_network(genome, NEAT(neat_config).activations, recurrent=not neat_config.feed_forward)
+    `jaxneat.recurrent.RecurrentNetworks` for a recurrent config. At the config's capacities (unless the genome
+    outgrew them), so that the nets of every seed have one shape and a program run once per seed (the
+    evaluation, the scoring of a refinement, the `reach` command) compiles once per config, not once per genome
+    size. `own_size`: at the genome's own power-of-two bucket instead, for a net that runs in every generation
+    of a training stage (the closed-loop stages' Position-Angle net: padded to the capacities, a generation took
+    6 % longer, docs/results.md)."""
+    capacities = {} if own_size else {"node_capacity": neat_config.node_capacity,
+                                      "conn_capacity": neat_config.conn_capacity}
+    return genome_network(genome, NEAT(neat_config).activations, recurrent=not neat_config.feed_forward, **capacities)

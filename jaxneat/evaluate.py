@@ -15,21 +15,25 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
-from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population
+from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, capacity_for
 from jaxneat.network import Networks, compile_networks, forward
 from jaxneat.recurrent import RecurrentNetworks, compile_recurrent
 
 __all__ = ["evaluate_genome", "genome_network"]
 
 
-def genome_network(genome: Genome, activations: Sequence[int | str] | None = None,
-                   recurrent: bool = False) -> Networks | RecurrentNetworks:
+def genome_network(genome: Genome, activations: Sequence[int | str] | None = None, recurrent: bool = False,
+                   node_capacity: int | None = None, conn_capacity: int | None = None) -> Networks | RecurrentNetworks:
     """The compiled network of one genome: a ``Networks`` without the leading genome axis, for ``forward``
     (``recurrent``: a ``RecurrentNetworks`` without it, for ``recurrent_step_one``).
 
     ``activations``: the activation functions (indices or names) the compiled code handles. The default, the
-    functions the genome's hidden and output nodes use, is the cheapest correct set; pass a run's own set
-    (``NEAT(config).activations``) to reuse one compilation of ``forward`` for every genome of the run.
+    functions the genome's hidden and output nodes use, is the cheapest correct set. ``node_capacity``,
+    ``conn_capacity``: the slots of the compiled arrays (``capacity_for``: these when the genome fits, else the
+    power of two that holds it; default the genome's own counts rounded up to powers of two). Pass a run's own
+    set and capacities (``NEAT(config).activations``, ``config.node_capacity``, ``config.conn_capacity``) to
+    give every genome of the run, and of every seed of its config, one shape: a jitted function of the
+    networks then compiles once, where genomes of different sizes would each compile their own.
     """
     if not isinstance(genome, Genome):
         raise TypeError(f"genome: expected a jaxneat.Genome, got {type(genome).__name__} (compiled Networks "
@@ -38,7 +42,9 @@ def genome_network(genome: Genome, activations: Sequence[int | str] | None = Non
         computed = np.isin(genome.node_kind, (NODE_HIDDEN, NODE_OUTPUT))
         activations = np.unique(genome.node_activation[computed]).tolist()
     compile_population = compile_recurrent if recurrent else compile_networks
-    nets = compile_population(Population.from_genomes([genome]), activations=activations)
+    population = Population.from_genomes([genome], capacity_for(genome.num_nodes, node_capacity),
+                                         capacity_for(genome.num_connections, conn_capacity))
+    nets = compile_population(population, activations=activations)
     return jax.tree.map(lambda leaf: leaf[0], nets)
 
 

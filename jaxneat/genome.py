@@ -200,6 +200,13 @@ def next_pow2(n: int) -> int:
     return 1 << max(0, int(n) - 1).bit_length()
 
 
+def capacity_for(needed: int, reserved: int | None = None) -> int:
+    """Slots for ``needed`` genes: ``reserved`` (e.g. a run's capacity) when they fit in it, else the next power
+    of two that holds them (the bucket a run's capacities grow to; the default without a reservation). Genomes
+    compiled at their run's capacities all have one shape, so a jitted function of them compiles once."""
+    return int(reserved) if reserved and needed <= reserved else next_pow2(needed)
+
+
 def concatenate(populations) -> Population:
     """Stack populations along the genome axis, padded to the largest capacities (e.g. to evaluate several
     independent runs in one call; split the fitness back by the sizes)."""

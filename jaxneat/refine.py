@@ -51,7 +51,7 @@ import numpy as np
 import optax
 
 from jaxneat.arrays import rank_in_groups
-from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, next_pow2
+from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Genome, Population, capacity_for, next_pow2
 from jaxneat.network import Networks, compile_networks, forward, with_parameters
 from jaxneat.recurrent import compile_recurrent
 from jaxneat.state import replace_parameters
@@ -212,11 +212,13 @@ def refine_genome(neat, genome: Genome, refinement: Refinement, fitness_fn: Call
                   min_batch: int = MIN_BATCH) -> Genome:
     """``genome`` after one refinement (its config's refine_* keys), with the refined fitness if
     ``fitness_fn`` is given: e.g. the network a Baldwinian run's champion's fitness belongs to. The
-    capacities (default: the genome's, rounded up to powers of two) and ``min_batch`` only decide the
-    compiled shapes: pass the run's capacities to reuse its compiled refinement, or ``min_batch = 1`` where
-    the loss is costly and nothing is to be reused (the copies that pad the batch cost as much as the
-    genome)."""
-    population = Population.from_genomes([genome], node_capacity, conn_capacity)
+    capacities (``jaxneat.genome.capacity_for``: these when the genome fits, default the genome's own counts
+    rounded up to powers of two) and ``min_batch`` only decide the compiled shapes: pass the run's capacities
+    to reuse one compiled refinement for every genome of the run and every seed of its config, or
+    ``min_batch = 1`` where the loss is costly and nothing is to be reused (the copies that pad the batch cost
+    as much as the genome)."""
+    population = Population.from_genomes([genome], capacity_for(genome.num_nodes, node_capacity),
+                                         capacity_for(genome.num_connections, conn_capacity))
     result = refine_population(population, neat.config, neat.activations, refinement, min_batch)
     conn, node = gradient_masks(population, neat.config.refine_biases)
     population.conn_weight[:] = np.where(conn, result["conn_weight"], population.conn_weight)

@@ -2,12 +2,14 @@
 
 import dataclasses
 
+import jax
 import numpy as np
 import pytest
 
 import jaxneat
 from jaxneat import NEAT, NEATConfig, evaluate_genome, forward, genome_network
 from jaxneat.activations import ACTIVATION_NAMES
+from jaxneat.genome import next_pow2
 from jaxneat.network import node_depths
 
 from test_network import CASES, random_population, reference_forward
@@ -79,3 +81,30 @@ def test_a_genome_whose_longest_path_passes_through_outputs_compiles_without_gro
             expected = np.array([reference_forward(pop, p, sample) for sample in x])
             np.testing.assert_allclose(forward(genome_network(pop.genome(p)), x), expected, rtol=1e-4, atol=1e-4)
     assert "grown" not in caplog.text
+
+
+def test_genomes_compiled_at_their_runs_capacities_share_one_shape_and_one_compile():
+    rng = np.random.default_rng(11)
+    pop = random_population(rng, 6, 2, 1, True, 16, 48, 6)
+    counts = [(g.num_nodes, g.num_connections) for g in map(pop.genome, range(pop.size))]
+    assert len({(next_pow2(n), next_pow2(c)) for n, c in counts}) > 1  # their own buckets differ
+    x = rng.normal(size=(4, 2)).astype(np.float32)
+    traces = []
+
+    @jax.jit
+    def outputs(net, x):
+        traces.append(1)
+        return forward(net, x)
+
+    shapes = set()
+    for p in range(pop.size):
+        net = genome_network(pop.genome(p), ACTIVATION_NAMES, node_capacity=16, conn_capacity=48)
+        shapes.add((jax.tree.structure(net), tuple(np.shape(leaf) for leaf in jax.tree.leaves(net))))
+        expected = np.array([reference_forward(pop, p, sample) for sample in x])
+        np.testing.assert_allclose(outputs(net, x), expected, rtol=1e-4, atol=1e-4)
+    assert len(shapes) == 1 and len(traces) == 1
+    # A genome larger than the capacities gets the power of two that holds it, as a run's capacities grow.
+    largest = pop.genome(int(np.argmax([c for _, c in counts])))
+    net = genome_network(largest, ACTIVATION_NAMES, node_capacity=4, conn_capacity=2)
+    assert net.node_bias.shape == (next_pow2(largest.num_nodes),)
+    assert net.conn_weight.shape == (next_pow2(largest.num_connections),)

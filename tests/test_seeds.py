@@ -4,12 +4,15 @@ resumed across the seeds, the statistics over seeds, and `reach` on every seed w
 import json
 import pathlib
 
+import jax
 import numpy as np
 import pytest
 
 from experiments import config as experiment_config
 from experiments import reach_experiment, runfolder, schema
-from experiments import runner, seeds, stats
+from experiments import runner, seeds, stats, training
+from jaxneat import load_genome
+from jaxneat.genome import next_pow2
 
 SMOKE = pathlib.Path(__file__).resolve().parent.parent / "experiments" / "configs" / "smoke.toml"
 
@@ -46,6 +49,28 @@ def test_every_seed_is_a_complete_run_and_the_resume_skips_finished_seeds(two_se
     genomes = [json.loads((seeds.seed_folder(folder, s) / "controllers" / "position_angle.genome.json").read_text())
                for s in (0, 1)]
     assert genomes[0]["connections"] != genomes[1]["connections"]  # other seeds, other networks
+
+
+def test_every_seed_evaluates_its_nets_in_the_configs_shapes_and_trains_on_its_own_pa_size(two_seeds):
+    folder, _, _ = two_seeds
+    config = reach_experiment.config_of(seeds.seed_folder(folder, 0))
+    p = training.arm_params(config)
+    shapes = []
+    for seed in (0, 1):
+        sub = seeds.seed_folder(folder, seed)
+        stages = [pa for pair in reach_experiment.evaluation_pairs(sub, config, p, [("neat_pa", "neat_aa_working")])
+                  for pa in pair]
+        shapes.append([jax.tree.map(np.shape, stage.params) for stage in stages])
+        for source in ("neat_pa", "neat_aa_working"):
+            name = reach_experiment.SOURCE_CONTROLLERS[source]
+            neat_config = getattr(config.controllers, name).neat_config(f"controllers.{name}")
+            net = reach_experiment.policy(sub, config, p, source).params[0]
+            assert net.conn_weight.shape == (neat_config.conn_capacity,)
+            assert net.node_bias.shape == (neat_config.node_capacity,)
+        genome = load_genome(sub / "controllers" / "position_angle.genome.json")
+        own = reach_experiment.policy(sub, config, p, "neat_pa", own_size=True).params[0]
+        assert own.conn_weight.shape == (next_pow2(genome.num_connections),)
+    assert shapes[0] == shapes[1]  # one compiled evaluation for both seeds
 
 
 def test_the_statistics_over_seeds_are_the_t_intervals_of_the_seed_rows(two_seeds):
