@@ -87,8 +87,13 @@ class NEATConfig:
     node_add_split_bias: bool = True  # False: never split a connection from the bias node (unless it is the
     # genome's only enabled connection): a hidden node fed by the bias alone is a constant
     conn_add_prob: float = 0.05
-    single_structural_mutation: bool = False  # True: at most one of add node (node_add_prob) / add connection
-    # (conn_add_prob) per offspring, one draw (probabilities scaled down when they sum above 1; neat-python)
+    conn_add_pair: str = "admissible"  # the new connection: uniform among the pairs that can be added (it fails
+    # only when there is none), or "random" (neat-python): a source drawn among the inputs, bias node and hidden
+    # nodes and a target among the hidden and output nodes, added only if that pair is new and closes no cycle
+    node_delete_prob: float = 0.0  # a random hidden node and every connection to or from it are removed
+    conn_delete_prob: float = 0.0  # a random connection gene is removed (neat-python; the NEAT paper has neither)
+    single_structural_mutation: bool = False  # True: at most one of add node / delete node / add connection /
+    # delete connection per offspring, one draw (probabilities scaled down when they sum above 1; neat-python)
     mutate_attributes_with_structure: bool = True  # False: an offspring that got a structural mutation gets no
     # weight, bias, response, activation or enabled mutation in that generation (Stanley's reference code)
     enabled_mutate_rate: float = 0.0  # per connection gene: the enabled flag is redrawn (50/50)
@@ -100,7 +105,8 @@ class NEATConfig:
     interspecies_mating_rate: float = 0.001
     crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
     crossover_tie_genes: str = "union"  # parents of equal fitness: the child inherits the disjoint and excess
-    # genes of both ("union"), or of the parent with fewer genes only ("smaller", Stanley's reference code)
+    # genes of both ("union"), of the parent with fewer genes only ("smaller", Stanley's reference code), or of
+    # either parent, at random ("either", neat-python)
 
     # Compatibility distance delta = c1 E / N + c2 D / N + c3 W.
     compatibility_threshold: float = 3.0
@@ -219,8 +225,8 @@ _FIELDS = {f.name: f for f in dataclasses.fields(NEATConfig)}
 _PROBABILITIES = (
     "activation_mutate_rate", "bias_mutate_rate", "bias_replace_rate", "response_mutate_rate",
     "response_replace_rate", "weight_mutate_genome_prob", "weight_mutate_rate", "weight_replace_rate",
-    "node_add_prob", "conn_add_prob", "enabled_mutate_rate", "mutate_only_prob", "mate_only_prob",
-    "interspecies_mating_rate",
+    "node_add_prob", "conn_add_prob", "node_delete_prob", "conn_delete_prob", "enabled_mutate_rate",
+    "mutate_only_prob", "mate_only_prob", "interspecies_mating_rate",
     "crossover_disable_prob",
 )
 _NON_NEGATIVE = (
@@ -242,7 +248,8 @@ _CHOICES = {
     "weight_mutate_type": ("gaussian", "uniform"),
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
-    "crossover_tie_genes": ("union", "smaller"),
+    "crossover_tie_genes": ("union", "smaller", "either"),
+    "conn_add_pair": ("admissible", "random"),
     "species_representative": ("random", "champion"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
@@ -419,10 +426,12 @@ PAPER_OPEN_CHOICES = {
         "keeps the simpler rules",
 }
 
-# neat-python's stock XOR example config (examples/xor/config-feedforward). Differences that remain:
+# neat-python's stock XOR example config (examples/xor/config-feedforward), with its deletions, its drawn pair
+# for a new connection and its choice of one parent's genes on a fitness tie. Differences that remain:
 # neat-python's 'sigmoid' is logistic(5 x) (steep_sigmoid here is 4.9 x), its distance also counts node
-# genes, it deletes nodes and connections (conn_delete_prob 0.5, node_delete_prob 0.2; not implemented here),
-# and it normalises adjusted fitness by the population's fitness range.
+# genes, it deletes a node before it adds a connection (here the deletions follow both additions), it splits
+# disabled connections too (here enabled ones only), and it normalises adjusted fitness by the population's
+# fitness range.
 _NEAT_PYTHON = dict(
     pop_size=150,
     bias_node=False,
@@ -435,7 +444,11 @@ _NEAT_PYTHON = dict(
     weight_init_mean=0.0, weight_init_stdev=1.0, weight_min_value=-30.0, weight_max_value=30.0,
     weight_mutate_power=0.5, weight_mutate_genome_prob=1.0, weight_mutate_rate=0.8, weight_replace_rate=0.1,
     conn_add_prob=0.5,
+    conn_add_pair="random",
     node_add_prob=0.2,
+    conn_delete_prob=0.5,
+    node_delete_prob=0.2,
+    crossover_tie_genes="either",
     enabled_mutate_rate=0.01,
     mutate_only_prob=0.0,
     interspecies_mating_rate=0.0,

@@ -7,7 +7,12 @@
   old weight) are added.
 - Add connection: between two nodes not yet connected (by any gene, enabled or not), drawn uniformly among
   all such pairs; for a feed-forward config only where it closes no cycle among all of the genome's
-  connections, for a recurrent one (``feed_forward = false``) also backward connections and self-loops.
+  connections, for a recurrent one (``feed_forward = false``) also backward connections and self-loops. With
+  ``conn_add_pair = "random"`` (neat-python) one pair is drawn instead, the source among the inputs, bias
+  node and hidden nodes, and nothing is added when it is not admissible (``counts["conn_add_rejected"]``), so
+  fuller genomes grow more slowly.
+- Delete node, delete connection (neat-python's; off by default): ``jaxneat.deletion``. They follow the
+  additions (neat-python deletes a node before it adds a connection).
 
 Every function modifies the population it is given in place (the caller owns it) and returns the population,
 which is a new, larger one when the capacities had to grow.
@@ -15,11 +20,14 @@ which is a new, larger one when the capacities had to grow.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from jaxneat.arrays import lookup, row_keys, unique, used_width
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
+from jaxneat.deletion import delete_connections, delete_nodes
 from jaxneat.genome import CONN_FIELDS, NODE_FIELDS, NODE_HIDDEN, NODE_OUTPUT, Population, next_pow2
 from jaxneat.graph import adjacency, node_slots, reachability
 from jaxneat.innovation import InnovationRecord
@@ -57,19 +65,42 @@ def mutate_values(values: np.ndarray, mask: np.ndarray, config: NEATConfig, gene
     flat[replaced] = sample_initial(config, gene, rng, replaced.size)
 
 
-def structural_choices(config: NEATConfig, rng: np.random.Generator, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """(add node, add connection) boolean masks for ``size`` offspring.
+class StructuralChoices(NamedTuple):
+    """Which of ``size`` offspring get each structural mutation (boolean masks)."""
 
-    Independent draws, or with ``single_structural_mutation`` one draw that picks at most one of them
-    (both probabilities scaled down by their sum when it exceeds 1).
+    add_node: np.ndarray
+    add_conn: np.ndarray
+    delete_node: np.ndarray
+    delete_conn: np.ndarray
+
+
+def structural_choices(config: NEATConfig, rng: np.random.Generator, size: int) -> StructuralChoices:
+    """The structural mutations of ``size`` offspring.
+
+    Independent draws, or with ``single_structural_mutation`` one draw that picks at most one of them, in
+    neat-python's order add node, delete node, add connection, delete connection (the probabilities scaled down
+    by their sum when it exceeds 1). The deletions are drawn only when their probabilities are not 0, so a
+    config without them draws the same random numbers as before they existed.
     """
-    p_node, p_conn = config.node_add_prob, config.conn_add_prob
+    p_add_node, p_add_conn = config.node_add_prob, config.conn_add_prob
+    p_delete_node, p_delete_conn = config.node_delete_prob, config.conn_delete_prob
     if not config.single_structural_mutation:
-        return rng.random(size) < p_node, rng.random(size) < p_conn
-    scale = max(1.0, p_node + p_conn)
+        add_node, add_conn = rng.random(size) < p_add_node, rng.random(size) < p_add_conn
+        drawn = lambda p: rng.random(size) < p if p > 0 else np.zeros(size, bool)  # noqa: E731
+        return StructuralChoices(add_node, add_conn, drawn(p_delete_node), drawn(p_delete_conn))
+    scale = max(1.0, p_add_node + p_delete_node + p_add_conn + p_delete_conn)
     u = rng.random(size) * scale
-    node = u < p_node
-    return node, ~node & (u < p_node + p_conn)
+    bounds = np.cumsum([p_add_node, p_delete_node, p_add_conn, p_delete_conn])
+    below = [u < bound for bound in bounds]
+    return StructuralChoices(add_node=below[0], delete_node=below[1] & ~below[0], add_conn=below[2] & ~below[1],
+                             delete_conn=below[3] & ~below[2])
+
+
+def uniform_choice(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(R,) a column drawn uniformly among the True entries of each row of ``mask`` (R, M) (0 for an empty
+    row): one random number per row."""
+    pick = (rng.random(mask.shape[0]) * mask.sum(axis=1)).astype(np.int64)
+    return np.argmax(np.cumsum(mask, axis=1) > pick[:, None], axis=1)
 
 
 def mutate(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random.Generator,
@@ -79,12 +110,14 @@ def mutate(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random
     The structural mutations are drawn first, so that with ``mutate_attributes_with_structure = false`` the
     structurally mutated offspring keep their parents' weights (and other attributes) unchanged.
     """
-    node, conn = structural_choices(config, rng, pop.size)
-    node, conn = rows & node, rows & conn
-    attribute_rows = rows if config.mutate_attributes_with_structure else rows & ~(node | conn)
+    chosen = StructuralChoices(*(rows & mask for mask in structural_choices(config, rng, pop.size)))
+    structural = chosen.add_node | chosen.add_conn | chosen.delete_node | chosen.delete_conn
+    attribute_rows = rows if config.mutate_attributes_with_structure else rows & ~structural
     mutate_attributes(pop, attribute_rows, config, rng)
-    pop, record = add_nodes(pop, node, config, rng, record, counts)
-    pop, record = add_connections(pop, conn, config, rng, record, counts)
+    pop, record = add_nodes(pop, chosen.add_node, config, rng, record, counts)
+    pop, record = add_connections(pop, chosen.add_conn, config, rng, record, counts)
+    pop = delete_nodes(pop, chosen.delete_node, config, rng, counts)
+    pop = delete_connections(pop, chosen.delete_conn, rng, counts)
     return pop, record
 
 
@@ -173,8 +206,7 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
         from_bias = pop.conn_in[genomes] == config.num_inputs
         others = enabled & ~from_bias
         enabled = np.where(others.any(axis=1, keepdims=True), others, enabled)
-    pick = (rng.random(genomes.size) * enabled.sum(axis=1)).astype(np.int64)
-    slot = np.argmax(np.cumsum(enabled, axis=1) > pick[:, None], axis=1)
+    slot = uniform_choice(enabled, rng)
     a, b = pop.conn_in[genomes, slot], pop.conn_out[genomes, slot]
     weight = pop.conn_weight[genomes, slot]
     split = pop.conn_innovation[genomes, slot]
@@ -226,17 +258,23 @@ def add_connections(pop: Population, selected: np.ndarray, config: NEATConfig, r
     kind = pop.node_kind[genomes, :n_slots]
     target = node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
     # Pair (u, v) is admissible when u -> v is new and, feed-forward, v does not already reach u (no cycle).
-    admissible = node_valid[:, :, None] & target[:, None, :] & ~adj
+    admissible = ~adj
     if config.feed_forward:
         admissible &= ~np.swapaxes(reachability(adj), 1, 2)
         diagonal = np.arange(n_slots)
         admissible[:, diagonal, diagonal] = False
-    admissible = admissible.reshape(genomes.size, -1)
-    n_pairs = admissible.sum(axis=1)
-    has_pair = n_pairs > 0
-    counts["conn_add_no_pair"] = counts.get("conn_add_no_pair", 0) + int(np.sum(~has_pair))
-    pick = (rng.random(genomes.size) * n_pairs).astype(np.int64)
-    flat = np.argmax(np.cumsum(admissible, axis=1) > pick[:, None], axis=1)
+    if config.conn_add_pair == "random":
+        # neat-python: one drawn pair (a target, then a source among the non-output nodes), kept if admissible
+        rows = np.arange(genomes.size)
+        v = uniform_choice(target, rng)
+        u = uniform_choice(node_valid & (kind != NODE_OUTPUT), rng)
+        flat, has_pair = u * n_slots + v, admissible[rows, u, v]
+        counts["conn_add_rejected"] = counts.get("conn_add_rejected", 0) + int(np.sum(~has_pair))
+    else:
+        admissible = (admissible & node_valid[:, :, None] & target[:, None, :]).reshape(genomes.size, -1)
+        has_pair = admissible.any(axis=1)
+        counts["conn_add_no_pair"] = counts.get("conn_add_no_pair", 0) + int(np.sum(~has_pair))
+        flat = uniform_choice(admissible, rng)
     genomes, flat = genomes[has_pair], flat[has_pair]
     node_id = node_id[has_pair]
     if genomes.size == 0:

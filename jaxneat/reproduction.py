@@ -7,7 +7,8 @@ members are ranked by fitness; the best ``survival_threshold`` fraction (at leas
 ``elitism`` members of species with at least ``elitism_min_species_size`` members are copied unchanged;
 ``mutate_only_prob`` of the other offspring are mutated copies of one parent, the rest are crossovers, whose
 second parent comes from another species with probability ``interspecies_mating_rate``; parents of equal
-fitness pass on the disjoint and excess genes of both, or of the smaller one (``crossover_tie_genes``). Every offspring that
+fitness pass on the disjoint and excess genes of both, of the smaller one, or of either at random
+(``crossover_tie_genes``; either: the first parent drawn, both being random survivors). Every offspring that
 is not an elite is mutated, except a ``mate_only_prob`` fraction of the crossovers (whose parents differ).
 """
 

@@ -52,7 +52,7 @@ class _Reference:
         self.flat_present[:, :width] = present
         self.flat_present = self.flat_present.ravel()
         self.index_type = np.int32 if k * (width + 1) < 2**31 else np.int64  # of the flat tables' indices
-        self.last = np.where(self.count > 0, innovation[np.arange(k), np.maximum(self.count - 1, 0)], -1)
+        self.last = _last_innovations(innovation, self.count)
 
     def columns(self, innovation: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Reference column of every gene slot (R, C); the empty column for unknown genes and empty slots."""
@@ -128,7 +128,7 @@ class _Reference:
         beyond = np.cumsum(histogram[:, k::-1], axis=1)[:, ::-1]  # beyond[:, j]: valid genes of rank >= j
         excess = np.empty((n_genomes, k), np.int64)
         excess[:, order] = beyond[:, 1:k + 1]
-        last = np.where(count > 0, innovation[np.arange(n_genomes), np.maximum(count - 1, 0)], -1)
+        last = _last_innovations(innovation, count)
         column_of_last = np.searchsorted(self.innovations, last, side="right") - 1
         cumulative = np.cumsum(self.present, axis=1)
         ref_up_to_last = np.where(column_of_last[:, None] >= 0, cumulative[:, column_of_last.clip(0)].T, 0)
@@ -163,6 +163,15 @@ class _Reference:
         np.abs(diff, out=diff)
         diff *= np.take(self.flat_present, flat)  # 0 unless the gene matches
         return diff.sum(axis=1, dtype=np.float64) / np.maximum(matching, 1)
+
+
+def _last_innovations(innovation: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """(R,) innovation of each row's last gene (its ``count`` genes are a prefix), -1 for a row without genes
+    (deletions can remove every connection; then the arrays may have no column at all)."""
+    last = np.full(count.size, -1, np.int64)
+    has = np.flatnonzero(count > 0)
+    last[has] = innovation[has, count[has] - 1]
+    return last
 
 
 def _genes(pop: Population, rows=None):

@@ -241,7 +241,33 @@ def test_single_structural_mutation_scales_probabilities_that_sum_above_one():
     from jaxneat.mutation import structural_choices
 
     c = config(node_add_prob=0.9, conn_add_prob=0.6, single_structural_mutation=True)
-    node, conn = structural_choices(c, np.random.default_rng(0), 20000)
+    node, conn = structural_choices(c, np.random.default_rng(0), 20000)[:2]
     assert not np.any(node & conn)
     # 0.9 / 1.5 and 0.6 / 1.5; 5 sigma of binomial rates over 20000 draws: 0.017.
     assert abs(node.mean() - 0.6) < 0.017 and abs(conn.mean() - 0.4) < 0.017
+
+
+def test_random_pair_connections_as_in_neat_python():
+    """conn_add_pair = "random": one drawn pair per offspring (a source among the inputs, bias node and hidden
+    nodes, a target among the hidden and output nodes), added only when new and acyclic. After one split a->h->b
+    a genome has 5 sources and 3 targets, and 4 of the 15 pairs are admissible (the 3 other sources -> h, h ->
+    the other output), so that is the rate of success; a full minimal genome admits none."""
+    c = config(conn_add_pair="random")
+    pop, record = start(3000, c, node_capacity=16, conn_capacity=32, seed=4)
+    counts = {}
+    full, _ = add_connections(pop.copy(), np.ones(pop.size, bool), c, np.random.default_rng(0), record, counts)
+    assert counts["conn_add_rejected"] == pop.size and full.conn_count.max() == pop.conn_count.max()
+    rng = np.random.default_rng(5)
+    pop, record = add_nodes(pop, np.ones(pop.size, bool), c, rng, record, {})
+    before = pop.copy()
+    counts = {}
+    pop, record = add_connections(pop, np.ones(pop.size, bool), c, rng, record, counts)
+    validate(pop)
+    added = pop.conn_count - before.conn_count
+    assert set(added.tolist()) <= {0, 1} and counts["conn_add_rejected"] == np.sum(added == 0)
+    assert abs(added.mean() - 4 / 15) < 0.041  # 5 sigma of a binomial rate over 3000 genomes
+    for i in np.flatnonzero(added)[:200]:
+        g, old = pop.genome(i), before.genome(i)
+        new = set(zip(g.conn_in.tolist(), g.conn_out.tolist())) - set(zip(old.conn_in.tolist(), old.conn_out.tolist()))
+        (source, _), = new
+        assert g.node_kind[list(g.node_id).index(source)] != 3  # never from an output

@@ -160,10 +160,12 @@ def test_speciation_first_species_within_threshold_else_new_species():
         assert rep_values[s] in values[member == s]
 
 
-@pytest.mark.parametrize("tie_genes", ["union", "smaller"])
+@pytest.mark.parametrize("tie_genes", ["union", "smaller", "either"])
 def test_crossover_of_equally_fit_parents_takes_both_or_the_smaller_ones_genes(tie_genes):
     """A (6 genes) and B (5 genes, 2 of them not in A), equally fit: a child of A and B holds the genes of both
-    ("union") or exactly B's ("smaller", B has fewer genes)."""
+    ("union"), exactly B's ("smaller", B has fewer genes), or exactly one parent's, either at random ("either").
+    A child with A's genes comes from A x A alone under "smaller" (a quarter of the pairs), also from half of
+    the A x B pairs under "either" (a half)."""
     c = CONFIG.replace(mutate_only_prob=0.0, crossover_tie_genes=tie_genes, node_add_prob=0.0, conn_add_prob=0.0,
                        interspecies_mating_rate=0.0)
     pop = Population.from_genomes([A, B], node_capacity=8, conn_capacity=16)
@@ -173,10 +175,12 @@ def test_crossover_of_equally_fit_parents_takes_both_or_the_smaller_ones_genes(t
     validate(nxt)
     genes = {frozenset(nxt.genome(i).conn_innovation.tolist()) for i in range(nxt.size)}
     a, b = frozenset(A.conn_innovation.tolist()), frozenset(B.conn_innovation.tolist())
-    if tie_genes == "smaller":
-        assert genes == {a, b}
-    else:
+    share_a = np.mean([frozenset(nxt.genome(i).conn_innovation.tolist()) == a for i in range(nxt.size)])
+    if tie_genes == "union":
         assert a | b in genes
+    else:  # 400 children: 4 standard deviations of the binomial shares 0.25 and 0.5
+        assert genes == {a, b}
+        assert share_a < 0.34 if tie_genes == "smaller" else 0.4 < share_a < 0.6
 
 
 def test_species_champions_are_the_best_member_of_every_species():

@@ -8,8 +8,12 @@ Two user fitness functions are counted, each ``jax.jit``-ed once at module level
 ``forward_population``, one through ``jax.vmap(forward)``; a compile is a trace of the function (a Python
 counter inside it). The generation split is measured on the ``forward_population`` fitness; neat-python runs
 its stock XOR config for ``--neat-python-generations`` generations on the same machine right after.
+``--preset neat-python`` runs jaxneat with the settings of that config instead (its deletions included), for
+a comparison of the same algorithm; the differences that remain are listed with the preset
+(``jaxneat.config``).
 
     python -m experiments.bench.compiles
+    python -m experiments.bench.compiles --preset neat-python
     python -m experiments.bench.compiles --pops 150 --generations 30 --neat-python-generations 0
 """
 
@@ -45,10 +49,10 @@ def fitness_vmap(nets):
     return 4.0 - jnp.sum(jnp.square(out - Y), axis=1)
 
 
-def jaxneat_run(pop_size: int, generations: int, seed: int = 0) -> dict:
+def jaxneat_run(pop_size: int, generations: int, seed: int = 0, preset: str = "paper") -> dict:
     """Per-generation seconds of networks, fitness and tell, the compiles of both fitness functions, and the
     final population's size."""
-    neat = NEAT(NEATConfig.preset("paper", num_inputs=2, num_outputs=1, pop_size=pop_size))
+    neat = NEAT(NEATConfig.preset(preset, num_inputs=2, num_outputs=1, pop_size=pop_size))
     before = dict(TRACES)
     state = neat.init(seed)
     split = {"networks": [], "fitness": [], "tell": [], "total": []}
@@ -98,14 +102,15 @@ def main(argv=None) -> None:
     parser.add_argument("--pops", type=int, nargs="+", default=[150, 1000])
     parser.add_argument("--generations", type=int, default=100)
     parser.add_argument("--neat-python-generations", type=int, default=50)
+    parser.add_argument("--preset", choices=("paper", "neat-python"), default="paper", help="jaxneat's preset")
     args = parser.parse_args(argv)
     ms = lambda a: f"{1e3 * float(a):.1f}"
     for pop in args.pops:
         for run in ("first", "second"):
-            r = jaxneat_run(pop, args.generations)
+            r = jaxneat_run(pop, args.generations, preset=args.preset)
             s = r["split"]
             steady = slice(1, None)
-            print(f"xor pop {pop}, {run} run, {args.generations} generations: compiles "
+            print(f"xor pop {pop}, {args.preset} preset, {run} run, {args.generations} generations: compiles "
                   f"forward_population {r['compiles']['forward_population']}, vmap(forward) "
                   f"{r['compiles']['vmap(forward)']}; capacities {r['capacity']}, mean hidden {r['hidden']:.2f}")
             print(f"  median ms: networks {ms(np.median(s['networks']))}, fitness {ms(np.median(s['fitness']))}, "
