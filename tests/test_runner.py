@@ -24,9 +24,10 @@ def without_times(value):
     return value
 
 
-# The uninterrupted and resumed smoke runs end with a gradient refinement of the Angle-Activation net on 3
-# reaches of its own.
-REFINE = ["controllers.angle_activation_working.refine.steps=3", "datasets.closed_loop_refinement.n_long=1",
+# The uninterrupted and resumed smoke runs end with a gradient refinement of the Angle-Activation net on 4
+# reaches of its own: as many as the closed-loop stage's, so that scoring both nets on either set is one
+# compiled program.
+REFINE = ["controllers.angle_activation_working.refine.steps=3", "datasets.closed_loop_refinement.n_long=2",
           "datasets.closed_loop_refinement.n_short=2"]
 
 
@@ -62,7 +63,7 @@ def test_the_refinement_keeps_the_topology_and_the_better_net(uninterrupted):
     record = json.loads((folder / "controllers" / "angle_activation_working.refine.json").read_text())
     for name in ("node_id", "node_kind", "node_activation", "conn_in", "conn_out", "conn_enabled", "conn_innovation"):
         np.testing.assert_array_equal(getattr(refined, name), getattr(evolved, name), err_msg=name)
-    assert np.abs(refined.conn_weight - evolved.conn_weight).max() > 0 and record["reaches"] == 3
+    assert np.abs(refined.conn_weight - evolved.conn_weight).max() > 0 and record["reaches"] == 4
     assert record["accepted"] == (record["fitness_after"] > record["fitness_before"])
     controller = load_genome(folder / "controllers" / "angle_activation_working.genome.json")
     np.testing.assert_array_equal(controller.conn_weight, (refined if record["accepted"] else evolved).conn_weight)
