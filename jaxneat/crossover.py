@@ -28,14 +28,14 @@ def crossover(children: Population, rows: np.ndarray, parents: Population, other
     """Cross the children ``rows`` (copies of their fitter parents) with the parents ``other`` (indices into
     ``parents``), in place; ``union[i]`` marks equally fit pairs, whose child also inherits the disjoint and
     excess genes of ``other[i]``. Returns ``children`` (a new, larger population if capacities grew)."""
-    valid = children.conn_valid[rows]
-    child_row, slot = np.nonzero(valid)
-    innovation = children.conn_innovation[rows][child_row, slot]
+    child_row, slot = np.nonzero(children.conn_valid.take(rows, axis=0))
+    target = rows[child_row]
+    innovation = children.conn_innovation[target, slot]
     parent_row = other[child_row]
     parent_slot, found = lookup(parents.conn_innovation, parents.conn_valid, innovation, parent_row)
     # Matching genes: weight from either parent; disabled in either -> disabled with crossover_disable_prob.
-    weight = children.conn_weight[rows][child_row, slot]
-    enabled = children.conn_enabled[rows][child_row, slot]
+    weight = children.conn_weight[target, slot]
+    enabled = children.conn_enabled[target, slot]
     match = np.flatnonzero(found)
     from_other = match[rng.random(match.size) < 0.5]
     weight[from_other] = parents.conn_weight[parent_row[from_other], parent_slot[from_other]]
@@ -43,14 +43,12 @@ def crossover(children: Population, rows: np.ndarray, parents: Population, other
     disabled[match] |= ~parents.conn_enabled[parent_row[match], parent_slot[match]]
     relapse = np.flatnonzero(disabled)
     enabled[relapse] = rng.random(relapse.size) >= config.crossover_disable_prob
-    target = rows[child_row]
     children.conn_weight[target, slot] = weight
     children.conn_enabled[target, slot] = enabled
 
     if _node_genes_vary(config):
-        node_valid = children.node_valid[rows]
-        child_row, slot = np.nonzero(node_valid)
-        node_id = children.node_id[rows][child_row, slot]
+        child_row, slot = np.nonzero(children.node_valid.take(rows, axis=0))
+        node_id = children.node_id[rows[child_row], slot]
         parent_row = other[child_row]
         parent_slot, found = lookup(parents.node_id, parents.node_valid, node_id, parent_row)
         take = np.flatnonzero(found)

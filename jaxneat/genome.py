@@ -108,7 +108,11 @@ class Population:
 
     def take(self, index) -> "Population":
         """The genomes at ``index`` (an integer array), as a new population (copies)."""
-        return Population(**{name: value[index] for name, value in self.arrays().items()})
+        index = np.asarray(index)
+        if index.dtype == np.bool_:
+            index = np.flatnonzero(index)
+        # ndarray.take along the genome axis: several times faster than fancy indexing for row gathers
+        return Population(**{name: value.take(index, axis=0) for name, value in self.arrays().items()})
 
     def copy(self) -> "Population":
         return Population(**{name: value.copy() for name, value in self.arrays().items()})

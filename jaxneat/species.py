@@ -156,9 +156,9 @@ class _Reference:
 
     def mean_weight_difference(self, weight, slot_column, genome, ref, matching):
         """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
-        flat = slot_column[genome]
+        flat = slot_column.take(genome, axis=0)
         flat += (ref * (self.innovations.size + 1)).astype(flat.dtype)[:, None]
-        diff = weight[genome]
+        diff = weight.take(genome, axis=0)
         diff -= np.take(self.flat_weight, flat)
         np.abs(diff, out=diff)
         diff *= np.take(self.flat_present, flat)  # 0 unless the gene matches
@@ -176,11 +176,12 @@ def _last_innovations(innovation: np.ndarray, count: np.ndarray) -> np.ndarray:
 
 def _genes(pop: Population, rows=None):
     """(innovation, valid, weight) of the genomes ``rows`` (all by default), trimmed to the used slots."""
-    valid = pop.conn_valid if rows is None else pop.conn_valid[rows]
+    valid = pop.conn_valid if rows is None else pop.conn_valid.take(rows, axis=0)
     used = int(valid.sum(axis=1).max(initial=0))
     if rows is None:
         return pop.conn_innovation[:, :used], valid[:, :used], pop.conn_weight[:, :used]
-    return pop.conn_innovation[rows, :used], valid[:, :used], pop.conn_weight[rows, :used]
+    return (pop.conn_innovation[:, :used].take(rows, axis=0), valid[:, :used],
+            pop.conn_weight[:, :used].take(rows, axis=0))
 
 
 def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
