@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxarm
+from experiments.runfolder import read_json, write_json
 from experiments.schema import ConfigError, join, option
 
 BLOCK_SIZES = {
@@ -349,6 +350,16 @@ def from_dict(values: dict):
     if unknown:
         raise ValueError(f"unknown {kind} features key {unknown[0]!r}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def save(path, features) -> None:
+    """Write `features` as JSON (`to_dict`), atomically."""
+    write_json(path, to_dict(features))
+
+
+def load(path):
+    """The features `save` wrote."""
+    return from_dict(read_json(path))
 
 
 def inertial_excitation_scale(p, acceleration_rad_s2=AngleActivationFeaturesConfig.inertial_acceleration_rad_s2):

@@ -34,9 +34,7 @@ from experiments.datasets import (
 from experiments.features import (
     PA_TARGET_FRAMES, PAPER_AA_INPUTS, AngleActivationFeaturesConfig, PositionAngleFeaturesConfig,
 )
-from experiments.features import from_dict as features_from_dict
-from experiments.features import to_dict as features_to_dict
-from experiments.runfolder import RunError, RunFolder, read_config, read_json, write_json
+from experiments.runfolder import RunError, RunFolder, read_config, read_json
 from experiments.schema import ConfigError, ExperimentConfig, build, join, neat_config, neat_table, option
 from experiments.training import (
     RefineConfig, arm_params, controller_files, controller_metrics, refine_controller, single_network, stage_key, train,
@@ -375,14 +373,6 @@ def make_features(name: str, config, p):
                                                     f.fiber_length_change_scale)
 
 
-def save_features(path, features) -> None:
-    write_json(path, features_to_dict(features))
-
-
-def load_features(path):
-    return features_from_dict(read_json(path))
-
-
 def policy(folder, config, p, source: str, chosen=None, own_size=False):
     """The policy stage `source` (a key of PA_SOURCES or AA_SOURCES) of a run; `chosen`: the path of another genome
     of the same controller (e.g. the best of a training stage) to use in place of the controller's; `own_size`: as
@@ -399,7 +389,7 @@ def policy(folder, config, p, source: str, chosen=None, own_size=False):
     controller = getattr(config.controllers, name)
     genome = load_genome(genome_path if chosen is None else chosen)
     net = single_network(genome, controller.neat_config(f"controllers.{name}"), own_size)
-    return control.network_policy(net, load_features(features_path), p)
+    return control.network_policy(net, features.load(features_path), p)
 
 
 def _dataset(rf: RunFolder, name: str):
@@ -514,7 +504,7 @@ def draw_figures(rf: RunFolder, config, p) -> dict:
     paths.append(figures.fitness_curves(histories, out / "fitness_curves.png", refined))
     for name in trained:
         genome_path, features_path = controller_files(rf.path, name)
-        paths.append(figures.network(load_genome(genome_path), load_features(features_path),
+        paths.append(figures.network(load_genome(genome_path), features.load(features_path),
                                      out / f"network_{name}.png", name.replace("_", " ")))
     errors = {}
     for combination, result in rf.metrics["reach"].items():
@@ -550,16 +540,16 @@ def run_reach(rf: RunFolder, config, budget) -> None:
     for name, controller, seed in controllers(config):
         genome_path, features_path = controller_files(rf.path, name)
         if not features_path.exists():
-            save_features(rf.file("controllers", features_path.name), make_features(name, config, p))
-        features = load_features(features_path)
+            features.save(rf.file("controllers", features_path.name), make_features(name, config, p))
+        scaling = features.load(features_path)
         neat = controller.neat_config(f"controllers.{name}")
         train(rf, name, neat, controller.stages,
-              lambda stage, name=name, features=features: make_task(rf, config, p, name, features, stage),
+              lambda stage, name=name, scaling=scaling: make_task(rf, config, p, name, scaling, stage),
               seed, config.run.checkpoint_every, budget)
         if controller.refine.steps:
             last = controller.stages[-1]
             refine_controller(rf, name, neat, controller.refine, stage_key(len(controller.stages) - 1, last),
-                              {kind: make_task(rf, config, p, name, features, last, reaches)
+                              {kind: make_task(rf, config, p, name, scaling, last, reaches)
                                for kind, reaches in (("refinement", "closed_loop_refinement"),
                                                      ("training", "closed_loop_reaches"))})
         rf.metrics["controllers"][name] = controller_metrics(rf, name, controller)

@@ -17,7 +17,7 @@ import pytest
 
 from experiments import cli, runner
 from experiments import config as experiment_config
-from experiments import reach_experiment, reach_metrics, runfolder, training
+from experiments import features, reach_experiment, reach_metrics, runfolder, training
 from experiments.datasets import Dataset
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -145,7 +145,7 @@ def test_the_run_folder_holds_config_datasets_checkpoints_genomes_and_evaluation
         genome = load_genome(folder / "controllers" / f"{name}.genome.json")
         assert genome == load_genome(folder / "controllers" / f"{name}.{stages[-1]}.genome.json")
         assert genome.fitness == state.best_genome.fitness == metrics["controllers"][name]["best_fitness"]
-        assert reach_experiment.load_features(folder / "controllers" / f"{name}.features.json") == reach_experiment.make_features(
+        assert features.load(folder / "controllers" / f"{name}.features.json") == reach_experiment.make_features(
             name, config, p)
     n = metrics["evaluation"]["n_reaches"]
     with np.load(folder / "evaluation" / "reference.npz") as saved:
