@@ -2,8 +2,9 @@
 
 The table order is part of the genome format (genomes store the index), so new functions are only ever
 appended. ``steep_sigmoid`` is the steepened sigmoid of the NEAT paper (Stanley & Miikkulainen 2002,
-1 / (1 + exp(-4.9 x))). The others are the plain textbook forms; where neat-python uses a scaled variant
-(its ``sigmoid`` is 1 / (1 + exp(-5 x)), its ``gauss`` exp(-5 x^2)) the name here means the plain form.
+1 / (1 + exp(-4.9 x))), ``neat_python_sigmoid`` neat-python's ``sigmoid``, 1 / (1 + exp(-5 x)). The others
+are the plain textbook forms; where neat-python uses a scaled variant (its ``sigmoid``, its ``gauss``
+exp(-5 x^2)) the name here means the plain form.
 """
 
 import jax.numpy as jnp
@@ -23,6 +24,7 @@ ACTIVATIONS = (
     ("gauss", lambda x: jnp.exp(-jnp.square(x))),
     ("clamped", lambda x: jnp.clip(x, -1.0, 1.0)),
     ("abs", jnp.abs),
+    ("neat_python_sigmoid", lambda x: _logistic(5.0 * x)),
 )
 
 

@@ -86,6 +86,10 @@ class NEATConfig:
     node_add_prob: float = 0.03
     node_add_split_bias: bool = True  # False: never split a connection from the bias node (unless it is the
     # genome's only enabled connection): a hidden node fed by the bias alone is a constant
+    node_add_split_disabled: bool = False  # True: any connection gene may be split, disabled ones too
+    # (neat-python); False: enabled ones only (the paper)
+    node_add_zero_bias: bool = False  # True: a new node starts with bias 0 (neat-python 2.0), else a fresh
+    # initial bias
     conn_add_prob: float = 0.05
     conn_add_pair: str = "admissible"  # the new connection: uniform among the pairs that can be added (it fails
     # only when there is none), or "random" (neat-python): a source drawn among the inputs, bias node and hidden
@@ -96,6 +100,9 @@ class NEATConfig:
     # delete connection per offspring, one draw (probabilities scaled down when they sum above 1; neat-python)
     mutate_attributes_with_structure: bool = True  # False: an offspring that got a structural mutation gets no
     # weight, bias, response, activation or enabled mutation in that generation (Stanley's reference code)
+    mutation_order: str = "attributes_first"  # attribute mutations, then add node, add connection, delete node,
+    # delete connection; or "neat-python": add node, delete node, add connection, delete connection, then the
+    # attribute mutations of every gene, the new ones included
     enabled_mutate_rate: float = 0.0  # per connection gene: the enabled flag is redrawn (50/50)
 
     # Crossover.
@@ -134,6 +141,10 @@ class NEATConfig:
     elitism_min_species_size: int = 6  # ... when the species has at least this many members
     survival_threshold: float = 0.2  # fraction of each species allowed to be a parent (at least 2)
     fitness_offset: str = "min"  # sharing uses fitness - offset: "zero" (fitness must be >= 0) or "min"
+    offspring_allocation: str = "proportional"  # offspring per species: in proportion to its shared fitness
+    # (the paper), or "neat-python": half the way from its size to its share, at least min_species_size (and
+    # elitism) each (jaxneat.reproduction.neat_python_offspring)
+    min_species_size: int = 1  # with offspring_allocation = "neat-python"
     reset_on_extinction: bool = False
 
     # Padded capacities, reserved at init so that the evaluation's shapes stay fixed for the run (0: automatic,
@@ -250,6 +261,8 @@ _CHOICES = {
     "fitness_offset": ("zero", "min"),
     "crossover_tie_genes": ("union", "smaller", "either"),
     "conn_add_pair": ("admissible", "random"),
+    "offspring_allocation": ("proportional", "neat-python"),
+    "mutation_order": ("attributes_first", "neat-python"),
     "species_representative": ("random", "champion"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
@@ -334,6 +347,7 @@ def _validate(c: NEATConfig) -> None:
     require(c.compatibility_threshold > 0, "compatibility_threshold", "must be > 0")
     require(c.compatibility_threshold_min > 0, "compatibility_threshold_min", "must be > 0")
     require(c.max_stagnation >= 1, "max_stagnation", "must be >= 1")
+    require(c.min_species_size >= 1, "min_species_size", "must be >= 1")
     require(0.0 < c.survival_threshold <= 1.0, "survival_threshold", "must be in (0, 1]")
     require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
     require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
@@ -427,16 +441,16 @@ PAPER_OPEN_CHOICES = {
 }
 
 # neat-python's stock XOR example config (examples/xor/config-feedforward), with its deletions, its drawn pair
-# for a new connection and its choice of one parent's genes on a fitness tie. Differences that remain:
-# neat-python's 'sigmoid' is logistic(5 x) (steep_sigmoid here is 4.9 x), its distance also counts node
-# genes, it deletes a node before it adds a connection (here the deletions follow both additions), it splits
-# disabled connections too (here enabled ones only), and it normalises adjusted fitness by the population's
-# fitness range.
+# for a new connection, its choice of one parent's genes on a fitness tie, its offspring allocation, its order
+# of mutations, its splitting of disabled connections, its new nodes' zero bias and its sigmoid. Differences
+# that remain: neat-python's distance also counts node genes, sums the weight differences over the larger
+# genome's gene count (here their mean over the matching genes) and counts enabled flags that differ; its
+# innovation numbers are shared within a generation only (here within the run).
 _NEAT_PYTHON = dict(
     pop_size=150,
     bias_node=False,
-    activation_default="steep_sigmoid",
-    activation_options=("steep_sigmoid",),
+    activation_default="neat_python_sigmoid",
+    activation_options=("neat_python_sigmoid",),
     activation_mutate_rate=0.0,
     bias_init_mean=0.0, bias_init_stdev=1.0, bias_min_value=-30.0, bias_max_value=30.0,
     bias_mutate_power=0.5, bias_mutate_rate=0.7, bias_replace_rate=0.1,
@@ -449,6 +463,9 @@ _NEAT_PYTHON = dict(
     conn_delete_prob=0.5,
     node_delete_prob=0.2,
     crossover_tie_genes="either",
+    node_add_split_disabled=True,
+    node_add_zero_bias=True,
+    mutation_order="neat-python",
     enabled_mutate_rate=0.01,
     mutate_only_prob=0.0,
     interspecies_mating_rate=0.0,
@@ -465,6 +482,8 @@ _NEAT_PYTHON = dict(
     elitism_min_species_size=0,
     survival_threshold=0.2,
     fitness_offset="min",
+    offspring_allocation="neat-python",
+    min_species_size=1,
 )
 
 PRESETS = {"paper": _PAPER, "neat-python": _NEAT_PYTHON}

@@ -3,8 +3,8 @@
 - Weights, biases, responses: per gene, perturbed (Gaussian or uniform step) or replaced by a fresh initial
   value (neat-python's semantics; the paper's "80 % of genomes" is ``weight_mutate_genome_prob``).
 - Activation and enabled-flag mutation, per gene.
-- Add node: an enabled connection a -> b is split; it is disabled and a -> new (weight 1) and new -> b (the
-  old weight) are added.
+- Add node: an enabled connection a -> b (or any, ``node_add_split_disabled``) is split; it is disabled and
+  a -> new (weight 1) and new -> b (the old weight) are added.
 - Add connection: between two nodes not yet connected (by any gene, enabled or not), drawn uniformly among
   all such pairs; for a feed-forward config only where it closes no cycle among all of the genome's
   connections, for a recurrent one (``feed_forward = false``) also backward connections and self-loops. With
@@ -12,7 +12,8 @@
   node and hidden nodes, and nothing is added when it is not admissible (``counts["conn_add_rejected"]``), so
   fuller genomes grow more slowly.
 - Delete node, delete connection (neat-python's; off by default): ``jaxneat.deletion``. They follow the
-  additions (neat-python deletes a node before it adds a connection).
+  additions; ``mutation_order = "neat-python"`` has neat-python's order instead (add node, delete node, add
+  connection, delete connection, then the attribute mutations, of the new genes too).
 
 Every function modifies the population it is given in place (the caller owns it) and returns the population,
 which is a new, larger one when the capacities had to grow.
@@ -113,6 +114,13 @@ def mutate(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random
     chosen = StructuralChoices(*(rows & mask for mask in structural_choices(config, rng, pop.size)))
     structural = chosen.add_node | chosen.add_conn | chosen.delete_node | chosen.delete_conn
     attribute_rows = rows if config.mutate_attributes_with_structure else rows & ~structural
+    if config.mutation_order == "neat-python":
+        pop, record = add_nodes(pop, chosen.add_node, config, rng, record, counts)
+        pop = delete_nodes(pop, chosen.delete_node, config, rng, counts)
+        pop, record = add_connections(pop, chosen.add_conn, config, rng, record, counts)
+        pop = delete_connections(pop, chosen.delete_conn, rng, counts)
+        mutate_attributes(pop, attribute_rows, config, rng)
+        return pop, record
     mutate_attributes(pop, attribute_rows, config, rng)
     pop, record = add_nodes(pop, chosen.add_node, config, rng, record, counts)
     pop, record = add_connections(pop, chosen.add_conn, config, rng, record, counts)
@@ -191,9 +199,14 @@ def sort_genes(pop: Population, genomes: np.ndarray) -> None:
 
 def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np.random.Generator,
               record: InnovationRecord, counts: dict) -> tuple[Population, InnovationRecord]:
-    """Split one random enabled connection in every selected genome that has one."""
+    """Split one random enabled connection (any connection with ``node_add_split_disabled``) in every selected
+    genome that has one."""
+    def splittable(genomes):
+        valid = pop.conn_valid[genomes]
+        return valid if config.node_add_split_disabled else valid & pop.conn_enabled[genomes]
+
     genomes = np.flatnonzero(selected)
-    genomes = genomes[np.any(pop.conn_valid[genomes] & pop.conn_enabled[genomes], axis=1)]
+    genomes = genomes[np.any(splittable(genomes), axis=1)]
     if genomes.size == 0:
         return pop, record
     n_nodes, n_conns = pop.node_valid[genomes].sum(axis=1), pop.conn_valid[genomes].sum(axis=1)
@@ -201,7 +214,7 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
     genomes, n_nodes, n_conns = genomes[fits], n_nodes[fits], n_conns[fits]
     if genomes.size == 0:
         return pop, record
-    enabled = pop.conn_valid[genomes] & pop.conn_enabled[genomes]
+    enabled = splittable(genomes)
     if not config.node_add_split_bias and config.bias_node:
         from_bias = pop.conn_in[genomes] == config.num_inputs
         others = enabled & ~from_bias
@@ -226,7 +239,8 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
     pop.node_id[genomes, n] = new_node
     pop.node_kind[genomes, n] = NODE_HIDDEN
     pop.node_activation[genomes, n] = activation_index(config.activation_default)
-    pop.node_bias[genomes, n] = sample_initial(config, "bias", rng, genomes.size)
+    pop.node_bias[genomes, n] = 0.0 if config.node_add_zero_bias else sample_initial(config, "bias", rng,
+                                                                                     genomes.size)
     pop.node_response[genomes, n] = sample_initial(config, "response", rng, genomes.size)
     pop.node_valid[genomes, n] = True
     c = n_conns[:, None] + np.arange(2)

@@ -29,7 +29,7 @@ from jaxneat.mutation import sample_initial
 from jaxneat.network_build import Networks, compile_networks, reserved_sizes
 from jaxneat.recurrent import RecurrentNetworks, compile_recurrent
 from jaxneat.report import StdOutReporter
-from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
+from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, neat_python_offspring, reproduce
 from jaxneat.species import SpeciesSet, speciate, species_champions
 from jaxneat.state import NEATState
 
@@ -173,9 +173,13 @@ class NEAT:
             # children of the two champions alone, no mating with other species
             mating, parents = c.replace(interspecies_mating_rate=0.0), 1
         elif not stagnant.all():
-            shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
-            sizes = np.bincount(member, minlength=species.count)
-            offspring = allocate_offspring(shares, sizes, ~stagnant, c.pop_size)
+            if c.offspring_allocation == "neat-python":
+                offspring = neat_python_offspring(fitness, member, species.count, ~stagnant, c.pop_size,
+                                                  max(c.min_species_size, c.elitism))
+            else:
+                shares = np.bincount(member, adjusted_fitness(fitness, member, species.count, c), species.count)
+                sizes = np.bincount(member, minlength=species.count)
+                offspring = allocate_offspring(shares, sizes, ~stagnant, c.pop_size)
             mating, parents = c, None
         if offspring is not None:
             next_pop, record = reproduce(pop, fitness, member, offspring, mating, rng, state.innovation, counts,

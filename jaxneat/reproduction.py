@@ -71,6 +71,51 @@ def allocate_offspring(shares: np.ndarray, sizes: np.ndarray, allowed: np.ndarra
     return offspring
 
 
+def neat_python_offspring(fitness: Fitness, member: np.ndarray, count: int, allowed: np.ndarray, total: int,
+                          minimum: int) -> np.ndarray:
+    """(k,) offspring per species by neat-python's rule (``offspring_allocation = "neat-python"``), 0 for the
+    species not ``allowed`` (stagnant).
+
+    A species' adjusted fitness is its mean member fitness minus the lowest fitness among the allowed
+    species' members, over their fitness range (at least 1). Its target is that share of ``total``, at least
+    ``minimum``; it moves half the way from its current size there (rounded half to even, at least one
+    genome when the target differs); the amounts are rescaled to ``total``, rounded, kept at ``minimum``, and
+    the difference that is left goes one genome at a time to the smallest species first (or comes from the
+    largest first, none below ``minimum``), as neat-python 2.0's ``compute_spawn`` and
+    ``_adjust_spawn_exact``. Where neat-python stops with an error (more species than ``total / minimum``),
+    the minimum here is lowered to ``total // k``; where its one pass of removals falls short, more follow.
+    """
+    chosen = np.flatnonzero(allowed)
+    sizes = np.bincount(member, minlength=count)
+    values = fitness.value[allowed[member]]
+    lowest = values.min()
+    spread = max(1.0, values.max() - lowest)
+    mean = np.bincount(member, fitness.value, count)[chosen] / sizes[chosen]
+    adjusted = (mean - lowest) / spread
+    previous = sizes[chosen]
+    minimum = min(minimum, total // chosen.size)
+    adjusted_sum = adjusted.sum()
+    target = np.maximum(minimum, adjusted / adjusted_sum * total) if adjusted_sum > 0 else \
+        np.full(chosen.size, float(minimum))
+    half_way = (target - previous) * 0.5
+    step = np.rint(half_way)  # Python's round: halves to even
+    spawn = previous + np.where(step != 0, step, np.sign(half_way))
+    spawn = np.maximum(minimum, np.rint(spawn * (total / spawn.sum()))).astype(np.int64)
+    difference = total - int(spawn.sum())
+    if difference > 0:  # round robin over the species by size, smallest first (ties: species order)
+        order = np.argsort(spawn, kind="stable")
+        spawn[order] += difference // order.size
+        spawn[order[:difference % order.size]] += 1
+    order = np.argsort(-spawn, kind="stable")  # largest first (ties: species order)
+    while difference < 0:
+        above = order[spawn[order] > minimum][:-difference]
+        spawn[above] -= 1
+        difference += above.size
+    offspring = np.zeros(count, np.int64)
+    offspring[chosen] = spawn
+    return offspring
+
+
 def same_genes(pop: Population, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Whether genomes a[i] and b[i] hold the same connection genes with the same weights (compatibility
     distance 0: crossing them only copies them). Genes are sorted by innovation, so slots line up."""

@@ -271,3 +271,54 @@ def test_random_pair_connections_as_in_neat_python():
         new = set(zip(g.conn_in.tolist(), g.conn_out.tolist())) - set(zip(old.conn_in.tolist(), old.conn_out.tolist()))
         (source, _), = new
         assert g.node_kind[list(g.node_id).index(source)] != 3  # never from an output
+
+
+def split_genes(before, after):
+    """(P,) slot in ``before`` of the connection that ``after`` split (one new node per genome)."""
+    slots = []
+    for i in range(after.size):
+        node = after.node_id[i][after.node_valid[i] & (after.node_kind[i] == NODE_HIDDEN)][0]
+        a = after.conn_in[i][after.conn_valid[i] & (after.conn_out[i] == node)][0]
+        b = after.conn_out[i][after.conn_valid[i] & (after.conn_in[i] == node)][0]
+        slots.append(np.flatnonzero(before.conn_valid[i] & (before.conn_in[i] == a) & (before.conn_out[i] == b))[0])
+    return np.array(slots)
+
+
+def test_disabled_connections_are_split_when_configured_and_new_nodes_may_start_at_zero_bias():
+    # minimal genomes (3 inputs, bias node, 2 outputs: 8 connections), 6 of the 8 disabled
+    c = config(node_add_split_disabled=True, node_add_zero_bias=True, node_add_split_bias=True, bias_init_stdev=1.0)
+    pop, record = start(2000, c, node_capacity=16, conn_capacity=16)
+    pop.conn_enabled[:, 2:] = False
+    before = pop.copy()
+    pop, record = add_nodes(pop, np.ones(pop.size, bool), c, np.random.default_rng(0), record, {})
+    validate(pop)
+    new_node = pop.node_valid & (pop.node_kind == NODE_HIDDEN)
+    assert new_node.sum() == pop.size and np.all(pop.node_bias[new_node] == 0.0)
+    split = split_genes(before, pop)
+    disabled = ~before.conn_enabled[np.arange(pop.size), split]
+    assert abs(disabled.mean() - 6 / 8) < 5 * np.sqrt(6 / 8 * 2 / 8 / pop.size)  # uniform over the 8 genes
+    # by default only enabled genes are split, and a new node draws its bias from the initial distribution
+    default = config(node_add_split_bias=True, bias_init_stdev=1.0)
+    pop, record = start(200, default, node_capacity=16, conn_capacity=16)
+    pop.conn_enabled[:, 2:] = False
+    before = pop.copy()
+    pop, _ = add_nodes(pop, np.ones(pop.size, bool), default, np.random.default_rng(0), record, {})
+    assert np.all(split_genes(before, pop) < 2)
+    assert np.all(pop.node_bias[pop.node_valid & (pop.node_kind == NODE_HIDDEN)] != 0.0)
+
+
+def test_neat_python_mutation_order_mutates_the_new_genes_too():
+    # every weight perturbed: the genes a node split adds (weight 1 and the old weight) change only when the
+    # attribute mutations come after the structural ones
+    rates = dict(node_add_prob=1.0, conn_add_prob=0.0, weight_mutate_genome_prob=1.0, weight_mutate_rate=1.0,
+                 weight_replace_rate=0.0)
+    for order, perturbed in (("attributes_first", False), ("neat-python", True)):
+        c = config(mutation_order=order, **rates)
+        pop, record = start(50, c)
+        pop, _ = mutate(pop, np.ones(pop.size, bool), c, np.random.default_rng(0), record, {})
+        validate(pop)
+        hidden = pop.node_id[pop.node_kind == NODE_HIDDEN].reshape(pop.size, 1)
+        into_new = pop.conn_valid & (pop.conn_out == hidden)
+        assert into_new.sum() == pop.size
+        assert np.all(pop.conn_weight[into_new] != 1.0) == perturbed
+        assert np.all(pop.conn_weight[into_new] == 1.0) == (not perturbed)

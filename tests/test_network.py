@@ -36,8 +36,10 @@ REFERENCE_ACTIVATIONS = {
     "gauss": lambda v: math.exp(-v * v),
     "clamped": lambda v: min(max(v, -1.0), 1.0),
     "abs": abs,
+    "neat_python_sigmoid": lambda v: 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, 5.0 * v)))),  # neat-python's
 }
-SMOOTH = [ACTIVATION_NAMES.index(n) for n in ("steep_sigmoid", "sigmoid", "tanh", "identity", "sin", "gauss")]
+SMOOTH = [ACTIVATION_NAMES.index(n) for n in ("steep_sigmoid", "sigmoid", "tanh", "identity", "sin", "gauss",
+                                              "neat_python_sigmoid")]
 
 
 def random_population(rng, size, n_in, n_out, bias, node_capacity, conn_capacity, max_hidden, activations=None,

@@ -8,7 +8,7 @@ import pytest
 
 from jaxneat.genome import validate
 from jaxneat.innovation import InnovationRecord
-from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, reproduce
+from jaxneat.reproduction import Fitness, adjusted_fitness, allocate_offspring, neat_python_offspring, reproduce
 from test_neat_species import CONFIG, weight_genomes
 
 
@@ -26,6 +26,68 @@ def test_fitness_sharing_and_offspring_allocation():
     assert allocate_offspring(np.zeros(3), sizes, np.ones(3, bool), 5).tolist() == [2, 2, 1]
     shifted = adjusted_fitness(fitness, member, 3, CONFIG.replace(fitness_offset="min"))
     assert shifted.tolist() == [0.0, 0.5, 1.0, 1.5, 9.0]
+
+
+def neat_python_spawn(fitness, member, allowed, pop_size, minimum):
+    """neat-python 2.0's offspring per species (DefaultReproduction.reproduce's adjusted fitness, compute_spawn,
+    _adjust_spawn_exact), written out in plain Python from its description; None where neat-python raises."""
+    species = [s for s in range(len(allowed)) if allowed[s]]
+    members = {s: [float(f) for f, m in zip(fitness, member) if m == s] for s in species}
+    everyone = [f for s in species for f in members[s]]
+    low, spread = min(everyone), max(1.0, max(everyone) - min(everyone))
+    adjusted = [(sum(members[s]) / len(members[s]) - low) / spread for s in species]
+    total_adjusted = sum(adjusted)
+    if len(species) * minimum > pop_size:
+        return None
+    amounts = []
+    for af, previous in zip(adjusted, [len(members[s]) for s in species]):
+        target = max(minimum, af / total_adjusted * pop_size) if total_adjusted > 0 else minimum
+        half = (target - previous) * 0.5
+        step = int(round(half))
+        amounts.append(previous + (step if step != 0 else (1 if half > 0 else -1 if half < 0 else 0)))
+    norm = pop_size / sum(amounts)
+    amounts = [max(minimum, int(round(n * norm))) for n in amounts]
+    difference = pop_size - sum(amounts)
+    indexed = sorted(enumerate(amounts), key=lambda x: x[1], reverse=difference < 0)
+    i = 0
+    while difference != 0:
+        index, value = indexed[i]
+        if difference > 0:
+            value, difference = value + 1, difference - 1
+        elif value > minimum:
+            value, difference = value - 1, difference + 1
+        amounts[index] = value
+        indexed[i] = (index, value)
+        i = (i + 1) % len(indexed)
+        if difference < 0 and i == 0:
+            return None  # neat-python: one pass of removals, then an error
+    out = [0] * len(allowed)
+    for s, n in zip(species, amounts):
+        out[s] = n
+    return out
+
+
+def test_neat_python_allocation_matches_a_plain_python_transcription():
+    rng = np.random.default_rng(0)
+    compared = fallback = 0
+    for case in range(3000):
+        k = int(rng.integers(1, 40))
+        pop_size = int(rng.integers(k, 400))
+        member = np.sort(np.concatenate([np.arange(k), rng.integers(0, k, pop_size - k)]))
+        fitness = rng.choice([rng.normal(0, 5, pop_size), rng.random(pop_size), rng.integers(0, 4, pop_size) * 0.25])
+        allowed = rng.random(k) < 0.8
+        allowed[rng.integers(k)] = True
+        minimum = int(rng.integers(1, 4))
+        got = neat_python_offspring(Fitness.clean(fitness), member, k, allowed, pop_size, minimum)
+        assert got.sum() == pop_size and np.all(got[~allowed] == 0), case
+        expected = neat_python_spawn(fitness, member, allowed, pop_size, minimum)
+        if expected is None:  # neat-python stops here; the minimum is lowered or the removals go on
+            fallback += 1
+            assert np.all(got[allowed] >= min(minimum, pop_size // allowed.sum())), case
+        else:
+            compared += 1
+            assert got.tolist() == expected, case
+    assert compared > 2000 and fallback > 20
 
 
 def test_non_finite_fitness_is_worst_and_shares_nothing():
