@@ -122,7 +122,10 @@ class NEATConfig:
     compatibility_weight_coefficient: float = 0.4  # c3
     compatibility_normalize_min_genes: int = 20  # N = 1 while the larger genome has fewer genes than this
     species_representative: str = "random"  # who represents a species in the next speciation: a random member
-    # (the paper, neat-python) or its best member ("champion", Stanley's reference code)
+    # (the paper) or its best member ("champion", Stanley's reference code)
+    speciation: str = "first_within"  # a genome joins the first species within the threshold (the paper), or
+    # "neat-python": each species first takes the genome closest to its representative as the new one, then
+    # every other genome joins the closest within the threshold (jaxneat.species.speciate)
     target_num_species: int = 0  # > 0: adjust the threshold each generation towards this many species
     compatibility_threshold_step: float = 0.3
     compatibility_threshold_min: float = 0.3
@@ -264,6 +267,7 @@ _CHOICES = {
     "offspring_allocation": ("proportional", "neat-python"),
     "mutation_order": ("attributes_first", "neat-python"),
     "species_representative": ("random", "champion"),
+    "speciation": ("first_within", "neat-python"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
 
@@ -348,6 +352,8 @@ def _validate(c: NEATConfig) -> None:
     require(c.compatibility_threshold_min > 0, "compatibility_threshold_min", "must be > 0")
     require(c.max_stagnation >= 1, "max_stagnation", "must be >= 1")
     require(c.min_species_size >= 1, "min_species_size", "must be >= 1")
+    require(c.speciation == "first_within" or c.species_representative == "random", "species_representative",
+            "must be random with speciation = neat-python (which chooses its own representatives)")
     require(0.0 < c.survival_threshold <= 1.0, "survival_threshold", "must be in (0, 1]")
     require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
     require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
@@ -442,8 +448,8 @@ PAPER_OPEN_CHOICES = {
 
 # neat-python's stock XOR example config (examples/xor/config-feedforward), with its deletions, its drawn pair
 # for a new connection, its choice of one parent's genes on a fitness tie, its offspring allocation, its order
-# of mutations, its splitting of disabled connections, its new nodes' zero bias and its sigmoid. Differences
-# that remain: neat-python's distance also counts node genes, sums the weight differences over the larger
+# of mutations, its speciation, its splitting of disabled connections, its new nodes' zero bias and its
+# sigmoid. Differences that remain: neat-python's distance also counts node genes, sums the weight differences over the larger
 # genome's gene count (here their mean over the matching genes) and counts enabled flags that differ; its
 # innovation numbers are shared within a generation only (here within the run).
 _NEAT_PYTHON = dict(
@@ -466,6 +472,7 @@ _NEAT_PYTHON = dict(
     node_add_split_disabled=True,
     node_add_zero_bias=True,
     mutation_order="neat-python",
+    speciation="neat-python",
     enabled_mutate_rate=0.01,
     mutate_only_prob=0.0,
     interspecies_mating_rate=0.0,

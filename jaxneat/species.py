@@ -6,7 +6,7 @@ of the matching genes and N the gene count of the larger genome (1 while it has 
 
 Speciation: every genome joins the first species (in species order) whose representative, a random member of
 that species in the previous generation (or its best member: ``species_representative``), lies within the
-threshold; otherwise it founds a new species. The distances to all representatives are computed at once;
+threshold; otherwise it founds a new species (``speciation = "neat-python"``: neat-python's rule, ``speciate``). The distances to all representatives are computed at once;
 genomes that found new species are resolved in blocks of candidate founders, with one distance matrix per
 block.
 """
@@ -332,15 +332,88 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
              rng: np.random.Generator, generation: int) -> tuple[np.ndarray, SpeciesSet]:
     """Assign every genome of ``pop`` to a species; returns each genome's species index and the new set.
 
-    Species of ``species`` that receive no member disappear; the representatives of the returned set are
-    random members of this generation, for the next call.
+    ``speciation = "first_within"``: a genome joins the first species whose representative (of the previous
+    generation) lies within the threshold; species that receive no member disappear; the representatives of
+    the returned set are random members of this generation, for the next call. ``"neat-python"``
+    (neat-python 2.0's ``DefaultSpeciesSet.speciate``): every species first takes the genome closest to its
+    representative as its new representative (in species order, each genome at most once), so no species
+    disappears here; every other genome joins the species with the closest new representative within the
+    threshold, or founds a species and represents it. In both, genomes within the threshold of no species
+    found new ones in genome order, each one a candidate for the genomes after it.
     """
-    member = np.full(pop.size, -1, np.int64)
-    if species.count:
-        member = first_within(pop, None, _Reference(species.representatives), threshold, config)
-    # Genomes that join no existing species found new ones, in genome order. The next block of up to
-    # _FOUNDER_BLOCK unassigned genomes is resolved among itself first (which of them found a species);
-    # then every unassigned genome joins the first of those founders within the threshold.
+    k = species.count
+    if config.speciation == "neat-python":
+        representatives = _closest_genomes(compatibility(species.representatives, pop, config)) if k else \
+            np.zeros(0, np.int64)
+        member = np.full(pop.size, -1, np.int64)
+        member[representatives] = np.arange(k)
+        rest = np.flatnonzero(member < 0)
+        if k:
+            member[rest] = first_within(pop, rest, _Reference(pop, representatives), threshold, config)
+        founders = _founders(pop, member, threshold, config)
+        candidates = np.concatenate([representatives, founders])
+        # the closest of the new representatives and of the founders before the genome, within the threshold
+        distance = compatibility(pop, pop.take(candidates), config)
+        distance[:, k:][founders[None, :] > np.arange(pop.size)[:, None]] = np.inf
+        distance[distance >= threshold] = np.inf
+        member = np.argmin(distance, axis=1)
+        member[candidates] = np.arange(candidates.size)
+        if np.isinf(distance[np.arange(pop.size), member]).any():
+            raise AssertionError("speciate: a genome that founds no species is within the threshold of none")
+        alive, n_new = np.arange(candidates.size), founders.size
+        new_representatives = candidates
+    else:
+        member = np.full(pop.size, -1, np.int64)
+        if k:
+            member = first_within(pop, None, _Reference(species.representatives), threshold, config)
+        founders = _founders(pop, member, threshold, config)
+        n_new = founders.size
+        # each genome left joins the first founder within the threshold (a founder: itself)
+        unassigned = np.flatnonzero(member < 0)
+        member[unassigned] = k + first_within(pop, unassigned, _Reference(pop, founders), threshold, config)
+        sizes = np.bincount(member, minlength=k + n_new)
+        alive = np.flatnonzero(sizes > 0)
+        reindex = np.full(sizes.size, -1, np.int64)
+        reindex[alive] = np.arange(alive.size)
+        member = reindex[member]
+        # A random member of each species represents it in the next generation.
+        order = np.argsort(member, kind="stable")
+        sizes = sizes[alive]
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        new_representatives = order[starts + (rng.random(alive.size) * sizes).astype(np.int64)]
+
+    old = alive[alive < k]
+    new = np.arange(n_new, dtype=np.int64)
+    result = SpeciesSet(
+        ids=np.concatenate([species.ids[old], species.next_id + new]),
+        created=np.concatenate([species.created[old], np.full(n_new, generation, np.int64)]),
+        last_improved=np.concatenate([species.last_improved[old], np.full(n_new, generation, np.int64)]),
+        best_fitness=np.concatenate([species.best_fitness[old], np.full(n_new, -np.inf)]),
+        representatives=pop.take(new_representatives),
+        next_id=species.next_id + n_new,
+    )
+    return member, result
+
+
+def _closest_genomes(distance: np.ndarray) -> np.ndarray:
+    """(k,) for each row of ``distance`` (k, P) in turn, the column (genome) closest to it among those no
+    earlier row took (ties: the lowest index)."""
+    taken = np.zeros(distance.shape[1], bool)
+    chosen = np.empty(distance.shape[0], np.int64)
+    for row, d in enumerate(distance):
+        chosen[row] = int(np.argmin(np.where(taken, np.inf, d)))
+        taken[chosen[row]] = True
+    return chosen
+
+
+def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEATConfig) -> np.ndarray:
+    """The genomes that found new species, in genome order: of those without a species (``member`` < 0),
+    each that lies within the threshold of no earlier founder.
+
+    Resolved in blocks of up to ``_FOUNDER_BLOCK`` candidates: which of the block found a species among
+    themselves, then the candidates after the block that lie within the threshold of one of those are no
+    candidates any more.
+    """
     remaining = np.flatnonzero(member < 0)
     founders = []
     while remaining.size:
@@ -349,33 +422,9 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
         founds = np.zeros(block.size, bool)
         for j in range(block.size):
             founds[j] = not np.any(among[j, :j] & founds[:j])
-        new_founders = np.flatnonzero(founds)
-        joined = first_within(pop, remaining, _Reference(pop, block[new_founders]), threshold, config)
-        member[remaining] = np.where(joined >= 0, species.count + len(founders) + joined, -1)
-        founders.extend(block[new_founders])
-        remaining = remaining[joined < 0]
-
-    n_new = len(founders)
-    sizes = np.bincount(member, minlength=species.count + n_new)
-    alive = np.flatnonzero(sizes > 0)
-    reindex = np.full(sizes.size, -1, np.int64)
-    reindex[alive] = np.arange(alive.size)
-    member = reindex[member]
-
-    # A random member of each species represents it in the next generation.
-    order = np.argsort(member, kind="stable")
-    sizes = sizes[alive]
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    representatives = order[starts + (rng.random(alive.size) * sizes).astype(np.int64)]
-
-    old = alive[alive < species.count]
-    new = np.arange(n_new, dtype=np.int64)
-    result = SpeciesSet(
-        ids=np.concatenate([species.ids[old], species.next_id + new]),
-        created=np.concatenate([species.created[old], np.full(n_new, generation, np.int64)]),
-        last_improved=np.concatenate([species.last_improved[old], np.full(n_new, generation, np.int64)]),
-        best_fitness=np.concatenate([species.best_fitness[old], np.full(n_new, -np.inf)]),
-        representatives=pop.take(representatives),
-        next_id=species.next_id + n_new,
-    )
-    return member, result
+        new_founders = block[founds]
+        founders.extend(new_founders)
+        remaining = remaining[block.size:]
+        if remaining.size:
+            remaining = remaining[first_within(pop, remaining, _Reference(pop, new_founders), threshold, config) < 0]
+    return np.array(founders, np.int64)

@@ -219,3 +219,50 @@ def test_champion_representatives_are_what_the_next_speciation_compares_with(mon
     assert len(kept) >= 2
     expected = state.population.take(champions[kept])
     assert np.array_equal(offspring_species.representatives.conn_weight, expected.conn_weight)
+
+
+def neat_python_speciation(pop, representatives, threshold, c):
+    """neat-python 2.0's DefaultSpeciesSet.speciate, written out in plain Python from its description, with the
+    paper's distance (brute_distance): (each genome's species, the genomes representing the species)."""
+    distance = lambda g, h: brute_distance(pop.genome(g), h, c)  # noqa: E731
+    unspeciated = list(range(pop.size))
+    reps, members = [], []
+    for rep in representatives:  # every species takes the genome closest to its representative
+        chosen = min(unspeciated, key=lambda g: distance(g, rep))  # ties: the first
+        unspeciated.remove(chosen)
+        reps.append(chosen)
+        members.append([chosen])
+    for g in unspeciated:  # then the closest species within the threshold, or a new one
+        candidates = [(distance(g, pop.genome(r)), s) for s, r in enumerate(reps)]
+        within = [(d, s) for d, s in candidates if d < threshold]
+        if within:
+            members[min(within)[1]].append(g)
+        else:
+            reps.append(g)
+            members.append([g])
+    member = np.empty(pop.size, np.int64)
+    for s, group in enumerate(members):
+        member[group] = s
+    return member, reps
+
+
+def test_neat_python_speciation_equals_a_plain_transcription():
+    c = CONFIG.replace(pop_size=120, node_add_prob=0.2, conn_add_prob=0.3, speciation="neat-python")
+    pop = evolved(c, 5, 12)
+    reps = evolved(c, 6, 12).take(np.arange(0, 120, 11))  # another population's genomes as the old species
+    species = SpeciesSet(ids=np.arange(reps.size) + 3, created=np.zeros(reps.size, np.int64),
+                         last_improved=np.zeros(reps.size, np.int64), best_fitness=np.zeros(reps.size),
+                         representatives=reps, next_id=reps.size + 3)
+    founded = []
+    for threshold in (0.6, 1.5, 3.0):
+        member, result = speciate(pop, species, threshold, c, np.random.default_rng(0), generation=12)
+        expected, expected_reps = neat_python_speciation(pop, [reps.genome(i) for i in range(reps.size)], threshold,
+                                                         c)
+        assert member.tolist() == expected.tolist(), threshold
+        assert result.count == len(expected_reps) >= reps.size  # no old species disappears
+        assert result.ids[:reps.size].tolist() == species.ids.tolist()
+        np.testing.assert_array_equal(result.representatives.conn_weight,
+                                      pop.take(np.array(expected_reps)).conn_weight)
+        founded.append(len(expected_reps) - reps.size)
+        assert np.bincount(expected).max() > 1  # species of several members
+    assert founded[0] > 10 and founded[-1] == 0  # many new species at the small threshold, none at the large
