@@ -123,6 +123,10 @@ class NEATConfig:
     compatibility_normalize_min_genes: int = 20  # N = 1 while the larger genome has fewer genes than this
     species_representative: str = "random"  # who represents a species in the next speciation: a random member
     # (the paper) or its best member ("champion", Stanley's reference code)
+    compatibility_distance: str = "paper"  # delta above, or "neat-python": (c1 E + c2 D + c3 sum over the
+    # matching genes of (|weight difference| + [enabled differs])) / N plus the same over the node genes
+    # (jaxneat.species.compatibility, jaxneat.node_distance); needs speciation = "neat-python" and
+    # compatibility_normalize_min_genes = 0
     speciation: str = "first_within"  # a genome joins the first species within the threshold (the paper), or
     # "neat-python": each species first takes the genome closest to its representative as the new one, then
     # every other genome joins the closest within the threshold (jaxneat.species.speciate)
@@ -268,6 +272,7 @@ _CHOICES = {
     "mutation_order": ("attributes_first", "neat-python"),
     "species_representative": ("random", "champion"),
     "speciation": ("first_within", "neat-python"),
+    "compatibility_distance": ("paper", "neat-python"),
     "refine_mode": ("lamarckian", "baldwinian"),
 }
 
@@ -354,6 +359,11 @@ def _validate(c: NEATConfig) -> None:
     require(c.min_species_size >= 1, "min_species_size", "must be >= 1")
     require(c.speciation == "first_within" or c.species_representative == "random", "species_representative",
             "must be random with speciation = neat-python (which chooses its own representatives)")
+    require(c.compatibility_distance == "paper" or c.speciation == "neat-python", "compatibility_distance",
+            "neat-python needs speciation = neat-python")
+    require(c.compatibility_distance == "paper" or c.compatibility_normalize_min_genes == 0,
+            "compatibility_normalize_min_genes", "must be 0 with compatibility_distance = neat-python (which "
+            "divides by the larger gene count always)")
     require(0.0 < c.survival_threshold <= 1.0, "survival_threshold", "must be in (0, 1]")
     require(c.refine_steps >= 1, "refine_steps", "must be >= 1")
     require(c.refine_learning_rate > 0, "refine_learning_rate", "must be > 0")
@@ -446,12 +456,12 @@ PAPER_OPEN_CHOICES = {
         "keeps the simpler rules",
 }
 
-# neat-python's stock XOR example config (examples/xor/config-feedforward), with its deletions, its drawn pair
-# for a new connection, its choice of one parent's genes on a fitness tie, its offspring allocation, its order
-# of mutations, its speciation, its splitting of disabled connections, its new nodes' zero bias and its
-# sigmoid. Differences that remain: neat-python's distance also counts node genes, sums the weight differences over the larger
-# genome's gene count (here their mean over the matching genes) and counts enabled flags that differ; its
-# innovation numbers are shared within a generation only (here within the run).
+# neat-python's stock XOR example config (examples/xor/config-feedforward), with neat-python 2.0's rules: its
+# deletions, its drawn pair for a new connection, its choice of one parent's genes on a fitness tie, its
+# offspring allocation, its order of mutations, its speciation and distance, its splitting of disabled
+# connections, its new nodes' zero bias and its sigmoid. Differences that remain: neat-python numbers a new
+# connection anew in every generation (here one number per (in, out) pair for the whole run, and two genomes
+# that split the same connection get the same new node), and its random streams are Python's.
 _NEAT_PYTHON = dict(
     pop_size=150,
     bias_node=False,
@@ -473,6 +483,7 @@ _NEAT_PYTHON = dict(
     node_add_zero_bias=True,
     mutation_order="neat-python",
     speciation="neat-python",
+    compatibility_distance="neat-python",
     enabled_mutate_rate=0.01,
     mutate_only_prob=0.0,
     interspecies_mating_rate=0.0,

@@ -20,6 +20,7 @@ import numpy as np
 from jaxneat.arrays import group_ranks, run_starts, unique
 from jaxneat.config import NEATConfig
 from jaxneat.genome import Population
+from jaxneat.node_distance import node_distance
 
 
 class _Reference:
@@ -32,7 +33,7 @@ class _Reference:
     row by row and flat, so the genes of a (genome, reference) pair are one gather each.
     """
 
-    def __init__(self, ref: Population, rows=None):
+    def __init__(self, ref: Population, rows=None, enabled: bool = False):
         innovation, valid, weight = _genes(ref, rows)
         self.innovations = unique(innovation[valid])[0]
         self.count = valid.sum(axis=1, dtype=np.int32)
@@ -52,6 +53,11 @@ class _Reference:
         self.flat_present[:, :width] = present
         self.flat_present = self.flat_present.ravel()
         self.index_type = np.int32 if k * (width + 1) < 2**31 else np.int64  # of the flat tables' indices
+        if enabled:  # the enabled flags too (neat-python's distance counts those that differ)
+            flags = ref.conn_enabled if rows is None else ref.conn_enabled.take(rows, axis=0)
+            self.flat_enabled = np.zeros((k, width + 1), bool)
+            self.flat_enabled[r, column] = flags[r, slot]
+            self.flat_enabled = self.flat_enabled.ravel()
         self.last = _last_innovations(innovation, self.count)
 
     def columns(self, innovation: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -156,13 +162,27 @@ class _Reference:
 
     def mean_weight_difference(self, weight, slot_column, genome, ref, matching):
         """Mean |weight difference| of the matching genes of the pairs (genome[i], ref[i])."""
-        flat = slot_column.take(genome, axis=0)
-        flat += (ref * (self.innovations.size + 1)).astype(flat.dtype)[:, None]
+        flat = self._flat(slot_column, genome, ref)
         diff = weight.take(genome, axis=0)
         diff -= np.take(self.flat_weight, flat)
         np.abs(diff, out=diff)
         diff *= np.take(self.flat_present, flat)  # 0 unless the gene matches
         return diff.sum(axis=1, dtype=np.float64) / np.maximum(matching, 1)
+
+    def summed_difference(self, weight, enabled, slot_column, genome, ref):
+        """Sum over the matching genes of the pairs (genome[i], ref[i]) of |weight difference| + [enabled flags
+        differ] (neat-python's connection gene distance; needs ``enabled=True``)."""
+        flat = self._flat(slot_column, genome, ref)
+        present = np.take(self.flat_present, flat)
+        diff = np.abs(weight.take(genome, axis=0).astype(np.float64) - np.take(self.flat_weight, flat))  # as Python
+        diff += enabled.take(genome, axis=0) != np.take(self.flat_enabled, flat)
+        return (diff * present).sum(axis=1)
+
+    def _flat(self, slot_column, genome, ref):
+        """Indices into the flat (k, width + 1) tables of every slot of the pairs (genome[i], ref[i])."""
+        flat = slot_column.take(genome, axis=0)
+        flat += (ref * (self.innovations.size + 1)).astype(flat.dtype)[:, None]
+        return flat
 
 
 def _last_innovations(innovation: np.ndarray, count: np.ndarray) -> np.ndarray:
@@ -185,15 +205,29 @@ def _genes(pop: Population, rows=None):
 
 
 def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
-    """(len(a), len(b)) compatibility distances between every genome of ``a`` and every genome of ``b``."""
-    ref = _Reference(b)
+    """(len(a), len(b)) compatibility distances between every genome of ``a`` and every genome of ``b``.
+
+    ``compatibility_distance = "neat-python"``: neat-python's, (c1 E + c2 D + c3 sum over the matching genes
+    of (|weight difference| + [enabled flags differ])) / N, plus its node genes' part
+    (``jaxneat.node_distance``)."""
+    neat_python = config.compatibility_distance == "neat-python"
+    ref = _Reference(b, enabled=neat_python)
     innovation, valid, weight = _genes(a)
     slot_column = ref.columns(innovation, valid)
     distance, matching = ref.gene_distance(innovation, valid, slot_column, config)
     genome, other = np.nonzero(matching > 0)
-    distance[genome, other] += config.compatibility_weight_coefficient * ref.mean_weight_difference(
-        weight, slot_column, genome, other, matching[genome, other])
-    return distance
+    c3 = config.compatibility_weight_coefficient
+    if not neat_python:
+        distance[genome, other] += c3 * ref.mean_weight_difference(weight, slot_column, genome, other,
+                                                                   matching[genome, other])
+        return distance
+    count = valid.sum(axis=1)
+    larger = np.maximum(count[genome], ref.count[other])
+    divisor = _normaliser(int(larger.max(initial=0)), config)
+    enabled = a.conn_enabled[:, :valid.shape[1]]
+    distance[genome, other] += c3 * ref.summed_difference(weight, enabled, slot_column, genome, other) / \
+        (1 if divisor is None else divisor[larger])
+    return distance + node_distance(a, b, config)
 
 
 def first_within(pop: Population, rows: np.ndarray | None, ref: _Reference, threshold: float,
@@ -347,10 +381,13 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
             np.zeros(0, np.int64)
         member = np.full(pop.size, -1, np.int64)
         member[representatives] = np.arange(k)
+        # full distances (either distance form), few species
+        within = lambda rows, others: (compatibility(pop.take(rows), pop.take(others), config)  # noqa: E731
+                                       < threshold).any(axis=1)
         rest = np.flatnonzero(member < 0)
         if k:
-            member[rest] = first_within(pop, rest, _Reference(pop, representatives), threshold, config)
-        founders = _founders(pop, member, threshold, config)
+            member[rest] = np.where(within(rest, representatives), 0, -1)
+        founders = _founders(pop, member, threshold, config, within)
         candidates = np.concatenate([representatives, founders])
         # the closest of the new representatives and of the founders before the genome, within the threshold
         distance = compatibility(pop, pop.take(candidates), config)
@@ -366,7 +403,8 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
         member = np.full(pop.size, -1, np.int64)
         if k:
             member = first_within(pop, None, _Reference(species.representatives), threshold, config)
-        founders = _founders(pop, member, threshold, config)
+        founders = _founders(pop, member, threshold, config, lambda rows, others: first_within(
+            pop, rows, _Reference(pop, others), threshold, config) >= 0)
         n_new = founders.size
         # each genome left joins the first founder within the threshold (a founder: itself)
         unassigned = np.flatnonzero(member < 0)
@@ -406,9 +444,10 @@ def _closest_genomes(distance: np.ndarray) -> np.ndarray:
     return chosen
 
 
-def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEATConfig) -> np.ndarray:
+def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEATConfig, within) -> np.ndarray:
     """The genomes that found new species, in genome order: of those without a species (``member`` < 0),
-    each that lies within the threshold of no earlier founder.
+    each that lies within the threshold of no earlier founder (``within(rows, others)``: whether each genome
+    ``rows[i]`` lies within the threshold of one of the genomes ``others``).
 
     Resolved in blocks of up to ``_FOUNDER_BLOCK`` candidates: which of the block found a species among
     themselves, then the candidates after the block that lie within the threshold of one of those are no
@@ -426,5 +465,5 @@ def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEA
         founders.extend(new_founders)
         remaining = remaining[block.size:]
         if remaining.size:
-            remaining = remaining[first_within(pop, remaining, _Reference(pop, new_founders), threshold, config) < 0]
+            remaining = remaining[~within(remaining, new_founders)]
     return np.array(founders, np.int64)

@@ -221,10 +221,48 @@ def test_champion_representatives_are_what_the_next_speciation_compares_with(mon
     assert np.array_equal(offspring_species.representatives.conn_weight, expected.conn_weight)
 
 
-def neat_python_speciation(pop, representatives, threshold, c):
-    """neat-python 2.0's DefaultSpeciesSet.speciate, written out in plain Python from its description, with the
-    paper's distance (brute_distance): (each genome's species, the genomes representing the species)."""
-    distance = lambda g, h: brute_distance(pop.genome(g), h, c)  # noqa: E731
+def neat_python_distance(g, h, c):
+    """neat-python 2.0's DefaultGenome.distance, written out in plain Python: node genes (output and hidden
+    nodes) matched by id, connection genes by innovation (here one per (in, out) pair, as neat-python's keys)."""
+    def part(a, b, gene_distance):
+        if not a and not b:
+            return 0.0
+        disjoint = sum(k not in b for k in a) + sum(k not in a for k in b)
+        homologous = sum(gene_distance(a[k], b[k]) for k in a if k in b) * c.compatibility_weight_coefficient
+        return (homologous + c.compatibility_disjoint_coefficient * disjoint) / max(len(a), len(b))
+
+    def nodes(x):
+        return {int(i): (float(bias), float(response), int(activation)) for i, kind, bias, response, activation
+                in zip(x.node_id, x.node_kind, x.node_bias, x.node_response, x.node_activation) if kind in (2, 3)}
+
+    def connections(x):
+        return {int(i): (float(w), bool(e)) for i, w, e in zip(x.conn_innovation, x.conn_weight, x.conn_enabled)}
+
+    node_gene = lambda p, q: abs(p[0] - q[0]) + abs(p[1] - q[1]) + (p[2] != q[2])  # noqa: E731
+    conn_gene = lambda p, q: abs(p[0] - q[0]) + (p[1] != q[1])  # noqa: E731
+    return part(nodes(g), nodes(h), node_gene) + part(connections(g), connections(h), conn_gene)
+
+
+NEAT_PYTHON = NEATConfig.preset("neat-python", num_inputs=2, num_outputs=1)
+
+
+def test_neat_python_distance_matches_a_plain_transcription():
+    c = NEAT_PYTHON.replace(pop_size=60, node_add_prob=0.4, conn_add_prob=0.5, activation_mutate_rate=0.3,
+                            activation_options=("neat_python_sigmoid", "tanh"), compatibility_distance="neat-python")
+    pop = evolved(c, 2, 15)
+    assert pop.hidden_count().max() >= 2 and np.any(pop.conn_valid & ~pop.conn_enabled)
+    d = compatibility(pop, pop, c)
+    expected = np.array([[neat_python_distance(pop.genome(i), pop.genome(j), c) for j in range(pop.size)]
+                         for i in range(pop.size)])
+    np.testing.assert_allclose(d, expected, rtol=1e-12, atol=1e-12)
+    assert np.all(np.diag(d) == 0) and d.max() > 1.0
+
+
+def neat_python_speciation(pop, representatives, threshold, c, distance=brute_distance):
+    """neat-python 2.0's DefaultSpeciesSet.speciate, written out in plain Python from its description, with
+    ``distance`` (the paper's, or neat_python_distance): (each genome's species, the genomes representing the
+    species)."""
+    distance = lambda g, h, measure=distance: measure(pop.genome(g), h, c)  # noqa: E731
     unspeciated = list(range(pop.size))
     reps, members = [], []
     for rep in representatives:  # every species takes the genome closest to its representative
@@ -246,8 +284,11 @@ def neat_python_speciation(pop, representatives, threshold, c):
     return member, reps
 
 
-def test_neat_python_speciation_equals_a_plain_transcription():
-    c = CONFIG.replace(pop_size=120, node_add_prob=0.2, conn_add_prob=0.3, speciation="neat-python")
+@pytest.mark.parametrize("distance", ["paper", "neat-python"])
+def test_neat_python_speciation_equals_a_plain_transcription(distance):
+    c = CONFIG.replace(pop_size=120, node_add_prob=0.2, conn_add_prob=0.3, speciation="neat-python",
+                       compatibility_distance=distance, compatibility_normalize_min_genes=0, bias_init_stdev=0.5,
+                       bias_mutate_rate=0.5, bias_mutate_power=0.3)
     pop = evolved(c, 5, 12)
     reps = evolved(c, 6, 12).take(np.arange(0, 120, 11))  # another population's genomes as the old species
     species = SpeciesSet(ids=np.arange(reps.size) + 3, created=np.zeros(reps.size, np.int64),
@@ -257,7 +298,8 @@ def test_neat_python_speciation_equals_a_plain_transcription():
     for threshold in (0.6, 1.5, 3.0):
         member, result = speciate(pop, species, threshold, c, np.random.default_rng(0), generation=12)
         expected, expected_reps = neat_python_speciation(pop, [reps.genome(i) for i in range(reps.size)], threshold,
-                                                         c)
+                                                         c, brute_distance if distance == "paper" else
+                                                         neat_python_distance)
         assert member.tolist() == expected.tolist(), threshold
         assert result.count == len(expected_reps) >= reps.size  # no old species disappears
         assert result.ids[:reps.size].tolist() == species.ids.tolist()
@@ -265,4 +307,4 @@ def test_neat_python_speciation_equals_a_plain_transcription():
                                       pop.take(np.array(expected_reps)).conn_weight)
         founded.append(len(expected_reps) - reps.size)
         assert np.bincount(expected).max() > 1  # species of several members
-    assert founded[0] > 10 and founded[-1] == 0  # many new species at the small threshold, none at the large
+    assert founded[0] > 10 * max(founded[-1], 1)  # many new species at the small threshold, few at the large
