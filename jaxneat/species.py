@@ -379,19 +379,17 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
     if config.speciation == "neat-python":
         representatives = _closest_genomes(compatibility(species.representatives, pop, config)) if k else \
             np.zeros(0, np.int64)
-        member = np.full(pop.size, -1, np.int64)
+        # full distances (either distance form): few species
+        to_representatives = _distances(pop, representatives, config)
+        member = np.where((to_representatives < threshold).any(axis=1), 0, -1)
         member[representatives] = np.arange(k)
-        # full distances (either distance form), few species
-        within = lambda rows, others: (compatibility(pop.take(rows), pop.take(others), config)  # noqa: E731
-                                       < threshold).any(axis=1)
-        rest = np.flatnonzero(member < 0)
-        if k:
-            member[rest] = np.where(within(rest, representatives), 0, -1)
-        founders = _founders(pop, member, threshold, config, within)
+        founders = _founders(pop, member, threshold, config, lambda rows, others: (
+            compatibility(pop.take(rows), pop.take(others), config) < threshold).any(axis=1))
         candidates = np.concatenate([representatives, founders])
         # the closest of the new representatives and of the founders before the genome, within the threshold
-        distance = compatibility(pop, pop.take(candidates), config)
-        distance[:, k:][founders[None, :] > np.arange(pop.size)[:, None]] = np.inf
+        to_founders = _distances(pop, founders, config)
+        to_founders[founders[None, :] > np.arange(pop.size)[:, None]] = np.inf
+        distance = np.concatenate([to_representatives, to_founders], axis=1)
         distance[distance >= threshold] = np.inf
         member = np.argmin(distance, axis=1)
         member[candidates] = np.arange(candidates.size)
@@ -431,6 +429,11 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
         next_id=species.next_id + n_new,
     )
     return member, result
+
+
+def _distances(pop: Population, columns: np.ndarray, config: NEATConfig) -> np.ndarray:
+    """(P, len(columns)) distances of every genome to the genomes ``columns`` (of the same population)."""
+    return compatibility(pop, pop.take(columns), config) if columns.size else np.zeros((pop.size, 0))
 
 
 def _closest_genomes(distance: np.ndarray) -> np.ndarray:
