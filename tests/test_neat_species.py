@@ -262,7 +262,8 @@ def neat_python_speciation(pop, representatives, threshold, c, distance=brute_di
     """neat-python 2.0's DefaultSpeciesSet.speciate, written out in plain Python from its description, with
     ``distance`` (the paper's, or neat_python_distance): (each genome's species, the genomes representing the
     species)."""
-    distance = lambda g, h, measure=distance: measure(pop.genome(g), h, c)  # noqa: E731
+    genomes = [pop.genome(g) for g in range(pop.size)]
+    distance = lambda g, h, measure=distance: measure(genomes[g], h, c)  # noqa: E731
     unspeciated = list(range(pop.size))
     reps, members = [], []
     for rep in representatives:  # every species takes the genome closest to its representative
@@ -271,7 +272,7 @@ def neat_python_speciation(pop, representatives, threshold, c, distance=brute_di
         reps.append(chosen)
         members.append([chosen])
     for g in unspeciated:  # then the closest species within the threshold, or a new one
-        candidates = [(distance(g, pop.genome(r)), s) for s, r in enumerate(reps)]
+        candidates = [(distance(g, genomes[r]), s) for s, r in enumerate(reps)]
         within = [(d, s) for d, s in candidates if d < threshold]
         if within:
             members[min(within)[1]].append(g)

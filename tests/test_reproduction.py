@@ -32,7 +32,10 @@ def neat_python_spawn(fitness, member, allowed, pop_size, minimum):
     """neat-python 2.0's offspring per species (DefaultReproduction.reproduce's adjusted fitness, compute_spawn,
     _adjust_spawn_exact), written out in plain Python from its description; None where neat-python raises."""
     species = [s for s in range(len(allowed)) if allowed[s]]
-    members = {s: [float(f) for f, m in zip(fitness, member) if m == s] for s in species}
+    members = {s: [] for s in species}
+    for f, m in zip(fitness.tolist(), member.tolist()):
+        if m in members:
+            members[m].append(f)
     everyone = [f for s in species for f in members[s]]
     low, spread = min(everyone), max(1.0, max(everyone) - min(everyone))
     adjusted = [(sum(members[s]) / len(members[s]) - low) / spread for s in species]
