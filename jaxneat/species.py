@@ -6,9 +6,10 @@ of the matching genes and N the gene count of the larger genome (1 while it has 
 
 Speciation: every genome joins the first species (in species order) whose representative, a random member of
 that species in the previous generation (or its best member: ``species_representative``), lies within the
-threshold; otherwise it founds a new species (``speciation = "neat-python"``: neat-python's rule, ``speciate``). The distances to all representatives are computed at once;
+threshold; otherwise it founds a new species. The distances to all representatives are computed at once;
 genomes that found new species are resolved in blocks of candidate founders, with one distance matrix per
-block.
+block. ``speciation = "neat-python"`` and ``compatibility_distance = "neat-python"`` give neat-python 2.0's rule
+and distance instead (``speciate``, ``compatibility``).
 """
 
 from __future__ import annotations
