@@ -357,6 +357,8 @@ def _validate(c: NEATConfig) -> None:
     require(c.compatibility_threshold_min > 0, "compatibility_threshold_min", "must be > 0")
     require(c.max_stagnation >= 1, "max_stagnation", "must be >= 1")
     require(c.min_species_size >= 1, "min_species_size", "must be >= 1")
+    require(c.min_species_size == 1 or c.offspring_allocation == "neat-python", "min_species_size",
+            "applies to offspring_allocation = neat-python only (leave it at 1)")
     require(c.speciation == "first_within" or c.species_representative == "random", "species_representative",
             "must be random with speciation = neat-python (which chooses its own representatives)")
     require(c.compatibility_distance == "paper" or c.speciation == "neat-python", "compatibility_distance",

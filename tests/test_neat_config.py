@@ -35,6 +35,8 @@ def test_preset_overrides_and_neat_python_preset():
     c = NEATConfig.preset("neat-python", num_inputs=2, num_outputs=1)
     assert (c.conn_add_prob, c.node_add_prob, c.compatibility_weight_coefficient) == (0.5, 0.2, 0.5)
     assert not c.bias_node and c.bias_mutate_rate == 0.7
+    assert (c.offspring_allocation, c.mutation_order, c.speciation, c.compatibility_distance) == ("neat-python",) * 4
+    assert c.node_add_split_disabled and c.node_add_zero_bias and c.activation_default == "neat_python_sigmoid"
 
 
 @pytest.mark.parametrize("overrides, key", [
@@ -53,6 +55,12 @@ def test_preset_overrides_and_neat_python_preset():
     (dict(feed_forward=False, refine_every=5), "refine_every"),
     (dict(initial_conn_capacity=2), "initial_conn_capacity"),
     (dict(weight_mutate_power=float("nan")), "weight_mutate_power"),
+    (dict(offspring_allocation="greedy"), "offspring_allocation"),
+    (dict(min_species_size=3), "min_species_size"),  # only with offspring_allocation = "neat-python"
+    (dict(speciation="neat-python", species_representative="champion"), "species_representative"),
+    (dict(compatibility_distance="neat-python"), "compatibility_distance"),  # needs speciation = "neat-python"
+    (dict(speciation="neat-python", compatibility_distance="neat-python"), "compatibility_normalize_min_genes"),
+    (dict(mutation_order="structure_first"), "mutation_order"),
 ])
 def test_bad_values_raise_naming_the_key(overrides, key):
     with pytest.raises(ConfigError, match=f"^{key}:"):
