@@ -103,6 +103,11 @@ class Population:
     def hidden_count(self) -> np.ndarray:
         return (self.node_valid & (self.node_kind == NODE_HIDDEN)).sum(axis=1)
 
+    def computed_nodes(self) -> np.ndarray:
+        """(P, N) the valid hidden and output nodes: those with a computed value (and with a bias, response and
+        activation of their own)."""
+        return self.node_valid & ((self.node_kind == NODE_HIDDEN) | (self.node_kind == NODE_OUTPUT))
+
     def enabled_count(self) -> np.ndarray:
         return (self.conn_valid & self.conn_enabled).sum(axis=1)
 

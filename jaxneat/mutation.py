@@ -133,7 +133,7 @@ def mutate_attributes(pop: Population, rows: np.ndarray, config: NEATConfig, rng
     weight_rows = rows & (rng.random(pop.size) < config.weight_mutate_genome_prob)
     mutate_values(pop.conn_weight, weight_rows[:, None] & pop.conn_valid, config, "weight", rng)
     kind = pop.node_kind
-    computed = rows[:, None] & pop.node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
+    computed = rows[:, None] & pop.computed_nodes()
     mutate_values(pop.node_bias, computed, config, "bias", rng)
     mutate_values(pop.node_response, computed, config, "response", rng)
     if config.activation_mutate_rate > 0:

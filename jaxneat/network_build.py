@@ -242,12 +242,6 @@ def resolve_activations(population: Population, fed: np.ndarray,
     return chosen
 
 
-def _fed(population: Population) -> np.ndarray:
-    """(P, N) valid hidden and output nodes: the nodes with a computed value."""
-    kind = population.node_kind
-    return population.node_valid & ((kind == NODE_HIDDEN) | (kind == NODE_OUTPUT))
-
-
 def _topology(population: Population, fed: np.ndarray, n_src: int):
     """Enabled valid connections (P, C), their in/out node slots, and every node's depth (P, N)."""
     P, N = population.node_id.shape
@@ -266,7 +260,7 @@ def node_depths(population: Population) -> np.ndarray:
     deepest node feeding them through an enabled connection (1 if none does). The deepest genome has
     ``node_depths(population).max()`` layers; ``ValueError`` for a cycle, as ``compile_networks``."""
     n_in, n_bias, _ = fixed_layout(population)
-    return _topology(population, _fed(population), n_in + n_bias)[3]
+    return _topology(population, population.computed_nodes(), n_in + n_bias)[3]
 
 
 def reserved_sizes(population: Population, depth_capacity: int | None = None,
@@ -312,7 +306,7 @@ def compile_networks(population: Population, activations: Sequence[int | str] | 
     n_in, n_bias, n_out = layout = fixed_layout(population)
     n_src = n_in + n_bias  # slots whose value is given: inputs, then the bias node
     reserve = reserved_sizes(full, depth_capacity, layout)
-    fed = _fed(population)
+    fed = population.computed_nodes()
     activations_used = resolve_activations(population, fed, activations)
 
     active, in_slot, out_slot, depth = _topology(population, fed, n_src)

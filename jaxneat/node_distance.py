@@ -12,12 +12,7 @@ import numpy as np
 
 from jaxneat.arrays import unique, used_width
 from jaxneat.config import NEATConfig
-from jaxneat.genome import NODE_HIDDEN, NODE_OUTPUT, Population
-
-
-def _computed(pop: Population) -> np.ndarray:
-    """(P, N) the valid output and hidden nodes: those neat-python's genomes hold as node genes."""
-    return pop.node_valid & ((pop.node_kind == NODE_HIDDEN) | (pop.node_kind == NODE_OUTPUT))
+from jaxneat.genome import Population
 
 
 def node_distance(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
@@ -26,7 +21,7 @@ def node_distance(a: Population, b: Population, config: NEATConfig) -> np.ndarra
     ``b``'s nodes are laid out in one column per node id (plus an empty column for ids it lacks), so every
     slot of ``a`` finds its match in every genome of ``b`` with one gather.
     """
-    held_a, held_b = _computed(a), _computed(b)
+    held_a, held_b = a.computed_nodes(), b.computed_nodes()  # the node genes neat-python's genomes hold
     used = used_width(held_a)  # a's slots past it hold no node
     held_a = held_a[:, :used]
     ids = unique(b.node_id[held_b])[0]

@@ -106,11 +106,12 @@ def neat_python_offspring(fitness: Fitness, member: np.ndarray, count: int, allo
         order = np.argsort(spawn, kind="stable")
         spawn[order] += difference // order.size
         spawn[order[:difference % order.size]] += 1
-    order = np.argsort(-spawn, kind="stable")  # largest first (ties: species order)
-    while difference < 0:
-        above = order[spawn[order] > minimum][:-difference]
-        spawn[above] -= 1
-        difference += above.size
+    elif difference < 0:  # passes over the species by size, largest first (ties: species order)
+        order = np.argsort(-spawn, kind="stable")
+        while difference < 0:
+            above = order[spawn[order] > minimum][:-difference]
+            spawn[above] -= 1
+            difference += above.size
     offspring = np.zeros(count, np.int64)
     offspring[chosen] = spawn
     return offspring
