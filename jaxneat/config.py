@@ -90,6 +90,9 @@ class NEATConfig:
     # (neat-python); False: enabled ones only (the paper)
     node_add_zero_bias: bool = False  # True: a new node starts with bias 0 (neat-python 2.0), else a fresh
     # initial bias
+    node_add_new_ids: bool = False  # True: every added node gets an id of its own (neat-python), so genomes that
+    # split the same connection hold different nodes and genes; False: the same split gives the same node
+    # for the whole run (historical markings, jaxneat.innovation)
     conn_add_prob: float = 0.05
     conn_add_pair: str = "admissible"  # the new connection: uniform among the pairs that can be added (it fails
     # only when there is none), or "random" (neat-python): a source drawn among the inputs, bias node and hidden
@@ -461,9 +464,9 @@ PAPER_OPEN_CHOICES = {
 # neat-python's stock XOR example config (examples/xor/config-feedforward), with neat-python 2.0's rules: its
 # deletions, its drawn pair for a new connection, its choice of one parent's genes on a fitness tie, its
 # offspring allocation, its order of mutations, its speciation and distance, its splitting of disabled
-# connections, its new nodes' zero bias and its sigmoid. Differences that remain: neat-python numbers a new
-# connection anew in every generation (here one number per (in, out) pair for the whole run, and two genomes
-# that split the same connection get the same new node), and its random streams are Python's.
+# connections, its new nodes' zero bias and ids and its sigmoid. Differences that remain: neat-python numbers
+# a new connection anew in every generation (here one number per (in, out) pair for the whole run, so a pair
+# added in two generations is one gene to crossover), and its random streams are Python's.
 _NEAT_PYTHON = dict(
     pop_size=150,
     bias_node=False,
@@ -483,6 +486,7 @@ _NEAT_PYTHON = dict(
     crossover_tie_genes="either",
     node_add_split_disabled=True,
     node_add_zero_bias=True,
+    node_add_new_ids=True,
     mutation_order="neat-python",
     speciation="neat-python",
     compatibility_distance="neat-python",

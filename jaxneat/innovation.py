@@ -5,6 +5,7 @@ The record is kept for the whole run, which is a superset of the paper's per-gen
 the same new node id, whether the mutations happen in one generation or in different ones. So one innovation
 number always names one (in, out) pair, and crossover never produces two genes for the same pair. (A genome
 that splits a connection whose split node it already holds, after re-enabling it, gets a fresh node id.)
+With ``node_add_new_ids`` (neat-python's rule) every split gets a fresh node id, and so new genes.
 
 All lookups and insertions are vectorised over the structural mutations of a whole generation.
 """

@@ -4,7 +4,8 @@
   value (neat-python's semantics; the paper's "80 % of genomes" is ``weight_mutate_genome_prob``).
 - Activation and enabled-flag mutation, per gene.
 - Add node: an enabled connection a -> b (or any, ``node_add_split_disabled``) is split; it is disabled and
-  a -> new (weight 1) and new -> b (the old weight) are added.
+  a -> new (weight 1) and new -> b (the old weight) are added; ``new`` is the node of that split for the whole
+  run (``jaxneat.innovation``), or a node of its own with ``node_add_new_ids`` (neat-python).
 - Add connection: between two nodes not yet connected (by any gene, enabled or not), drawn uniformly among
   all such pairs; for a feed-forward config only where it closes no cycle among all of the genome's
   connections, for a recurrent one (``feed_forward = false``) also backward connections and self-loops. With
@@ -224,14 +225,17 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
     weight = pop.conn_weight[genomes, slot]
     split = pop.conn_innovation[genomes, slot]
 
-    new_node, record = record.split_node_ids(split)
-    _, held = node_slots(pop.node_id[genomes], pop.node_valid[genomes], new_node[:, None])
-    held = held[:, 0]
-    if held.any():
-        # Re-splitting a re-enabled connection: the genome already holds that split's node.
-        again, inverse = unique(split[held])
-        fresh, record = record.fresh_node_ids(again.size)
-        new_node[held] = fresh[inverse]
+    if config.node_add_new_ids:
+        new_node, record = record.fresh_node_ids(genomes.size)
+    else:
+        new_node, record = record.split_node_ids(split)
+        _, held = node_slots(pop.node_id[genomes], pop.node_valid[genomes], new_node[:, None])
+        held = held[:, 0]
+        if held.any():
+            # Re-splitting a re-enabled connection: the genome already holds that split's node.
+            again, inverse = unique(split[held])
+            fresh, record = record.fresh_node_ids(again.size)
+            new_node[held] = fresh[inverse]
     innovations, record = record.connections(np.stack([a, new_node], 1), np.stack([new_node, b], 1))
 
     pop.conn_enabled[genomes, slot] = False

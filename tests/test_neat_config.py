@@ -36,7 +36,8 @@ def test_preset_overrides_and_neat_python_preset():
     assert (c.conn_add_prob, c.node_add_prob, c.compatibility_weight_coefficient) == (0.5, 0.2, 0.5)
     assert not c.bias_node and c.bias_mutate_rate == 0.7
     assert (c.offspring_allocation, c.mutation_order, c.speciation, c.compatibility_distance) == ("neat-python",) * 4
-    assert c.node_add_split_disabled and c.node_add_zero_bias and c.activation_default == "neat_python_sigmoid"
+    assert c.node_add_split_disabled and c.node_add_zero_bias and c.node_add_new_ids
+    assert c.activation_default == "neat_python_sigmoid"
 
 
 @pytest.mark.parametrize("overrides, key", [

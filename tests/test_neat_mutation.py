@@ -322,3 +322,33 @@ def test_neat_python_mutation_order_mutates_the_new_genes_too():
         assert into_new.sum() == pop.size
         assert np.all(pop.conn_weight[into_new] != 1.0) == perturbed
         assert np.all(pop.conn_weight[into_new] == 1.0) == (not perturbed)
+
+
+def test_new_node_ids_name_one_split_for_the_run_or_every_mutation_with_node_add_new_ids():
+    # 300 minimal genomes (8 connections each) split one connection each, twice: many genomes split the
+    # same connection, in the same call and in the next one
+    for new_ids in (False, True):
+        c = config(node_add_new_ids=new_ids, node_add_split_bias=True)
+        pop, record = start(300, c, node_capacity=16, conn_capacity=16)
+        rng = np.random.default_rng(3)
+        split_of = {}  # every new node id -> the (in, out) pairs whose split gave it
+        for _ in range(2):
+            held = [set(pop.genome(i).node_id.tolist()) for i in range(pop.size)]
+            pop, record = add_nodes(pop, np.ones(pop.size, bool), c, rng, record, {})
+            validate(pop)
+            for i in range(pop.size):
+                g = pop.genome(i)
+                node, = [n for n in g.node_id[g.node_kind == NODE_HIDDEN].tolist() if n not in held[i]]
+                pair = (int(g.conn_in[g.conn_out == node][0]), int(g.conn_out[g.conn_in == node][0]))
+                split_of.setdefault(node, set()).add(pair)
+        pairs = set().union(*split_of.values())
+        if new_ids:  # a node of its own for each of the 600 mutations
+            assert len(split_of) == 2 * pop.size
+        else:  # one node per split pair, shared by the genomes that split it (each genome splits a pair
+            # once: the split disables it)
+            assert all(len(p) == 1 for p in split_of.values()) and len(split_of) == len(pairs) < pop.size
+        # every gene's innovation is still the record's one number for its (in, out) pair
+        valid = pop.conn_valid
+        keys = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid]
+        pos = np.searchsorted(record.pair_keys, keys)
+        assert np.array_equal(record.pair_innovations[pos], pop.conn_innovation[valid])
