@@ -117,6 +117,9 @@ class NEATConfig:
     crossover_tie_genes: str = "union"  # parents of equal fitness: the child inherits the disjoint and excess
     # genes of both ("union"), of the parent with fewer genes only ("smaller", Stanley's reference code), or of
     # either parent, at random ("either", neat-python)
+    innovation_scope: str = "run"  # one innovation number per (in, out) pair for the whole run ("run"), or the
+    # paper's and neat-python's list of one generation ("generation"): a pair created again in a later
+    # generation gets a new number, so crossover aligns it with no earlier copy (jaxneat.innovation)
 
     # Compatibility distance delta = c1 E / N + c2 D / N + c3 W.
     compatibility_threshold: float = 3.0
@@ -126,10 +129,10 @@ class NEATConfig:
     compatibility_normalize_min_genes: int = 20  # N = 1 while the larger genome has fewer genes than this
     species_representative: str = "random"  # who represents a species in the next speciation: a random member
     # (the paper) or its best member ("champion", Stanley's reference code)
-    compatibility_distance: str = "paper"  # delta above, or "neat-python": (c1 E + c2 D + c3 sum over the
-    # matching genes of (|weight difference| + [enabled differs])) / N plus the same over the node genes
-    # (jaxneat.species.compatibility, jaxneat.node_distance); needs speciation = "neat-python" and
-    # compatibility_normalize_min_genes = 0
+    compatibility_distance: str = "paper"  # delta above, or "neat-python": genes matched by (in, out) pair,
+    # (c2 (E + D) + c3 sum over the matching genes of (|weight difference| + [enabled differs])) / N plus the
+    # same over the node genes (jaxneat.species.compatibility, jaxneat.node_distance); needs speciation =
+    # "neat-python", compatibility_normalize_min_genes = 0 and c1 = c2
     speciation: str = "first_within"  # a genome joins the first species within the threshold (the paper), or
     # "neat-python": each species first takes the genome closest to its representative as the new one, then
     # every other genome joins the closest within the threshold (jaxneat.species.speciate)
@@ -270,6 +273,7 @@ _CHOICES = {
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
     "crossover_tie_genes": ("union", "smaller", "either"),
+    "innovation_scope": ("run", "generation"),
     "conn_add_pair": ("admissible", "random"),
     "offspring_allocation": ("proportional", "neat-python"),
     "mutation_order": ("attributes_first", "neat-python"),
@@ -366,6 +370,13 @@ def _validate(c: NEATConfig) -> None:
             "must be random with speciation = neat-python (which chooses its own representatives)")
     require(c.compatibility_distance == "paper" or c.speciation == "neat-python", "compatibility_distance",
             "neat-python needs speciation = neat-python")
+    require(c.innovation_scope == "run" or c.crossover_tie_genes != "union", "crossover_tie_genes",
+            "must be smaller or either with innovation_scope = generation (a union of two parents' genes could "
+            "hold one (in, out) pair twice)")
+    require(c.compatibility_distance == "paper" or
+            c.compatibility_excess_coefficient == c.compatibility_disjoint_coefficient,
+            "compatibility_excess_coefficient", "must equal compatibility_disjoint_coefficient with "
+            "compatibility_distance = neat-python (which counts every gene the other genome lacks alike)")
     require(c.compatibility_distance == "paper" or c.compatibility_normalize_min_genes == 0,
             "compatibility_normalize_min_genes", "must be 0 with compatibility_distance = neat-python (which "
             "divides by the larger gene count always)")
@@ -464,9 +475,8 @@ PAPER_OPEN_CHOICES = {
 # neat-python's stock XOR example config (examples/xor/config-feedforward), with neat-python 2.0's rules: its
 # deletions, its drawn pair for a new connection, its choice of one parent's genes on a fitness tie, its
 # offspring allocation, its order of mutations, its speciation and distance, its splitting of disabled
-# connections, its new nodes' zero bias and ids and its sigmoid. Differences that remain: neat-python numbers
-# a new connection anew in every generation (here one number per (in, out) pair for the whole run, so a pair
-# added in two generations is one gene to crossover), and its random streams are Python's.
+# connections, its new nodes' zero bias and ids, its innovation numbers of one generation and its sigmoid. The
+# difference that remains: its random streams are Python's.
 _NEAT_PYTHON = dict(
     pop_size=150,
     bias_node=False,
@@ -487,6 +497,7 @@ _NEAT_PYTHON = dict(
     node_add_split_disabled=True,
     node_add_zero_bias=True,
     node_add_new_ids=True,
+    innovation_scope="generation",
     mutation_order="neat-python",
     speciation="neat-python",
     compatibility_distance="neat-python",

@@ -249,9 +249,11 @@ def minimal_population(size: int, num_inputs: int, num_outputs: int, bias_node: 
     return pop
 
 
-def validate(pop: Population, feed_forward: bool = True) -> None:
+def validate(pop: Population, feed_forward: bool = True, one_number_per_pair: bool = True) -> None:
     """Raise ``ValueError`` naming the genome if any layout convention or invariant is violated; cycles are
-    allowed only when ``feed_forward`` is false (a recurrent population)."""
+    allowed only when ``feed_forward`` is false (a recurrent population), and one (in, out) pair may hold
+    several innovation numbers across the population only when ``one_number_per_pair`` is false
+    (``innovation_scope = "generation"``)."""
     def fail(mask, what):
         bad = np.flatnonzero(mask)
         if bad.size:
@@ -283,6 +285,9 @@ def validate(pop: Population, feed_forward: bool = True) -> None:
          "a connection ends in an input or bias node")
     if feed_forward:
         fail(has_cycle(pop.node_valid.shape[1], in_slot, out_slot, valid), "the connections contain a cycle")
+    keys = np.where(valid, (pop.conn_in.astype(np.int64) << 32) | pop.conn_out, -1 - np.arange(valid.shape[1]))
+    keys = np.sort(keys, axis=1)
+    fail(np.any(keys[:, 1:] == keys[:, :-1], axis=1), "two connection genes join the same (in, out) pair")
     innov = pop.conn_innovation[valid].astype(np.int64)
     pair = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid].astype(np.int64)
     order = np.lexsort((pair, innov))
@@ -291,5 +296,5 @@ def validate(pop: Population, feed_forward: bool = True) -> None:
         raise ValueError("innovation numbers are inconsistent: one innovation names two (in, out) pairs")
     order = np.lexsort((innov, pair))
     same_pair = pair[order][1:] == pair[order][:-1]
-    if np.any(same_pair & (innov[order][1:] != innov[order][:-1])):
+    if one_number_per_pair and np.any(same_pair & (innov[order][1:] != innov[order][:-1])):
         raise ValueError("innovation numbers are inconsistent: one (in, out) pair has two innovations")

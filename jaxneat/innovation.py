@@ -7,6 +7,11 @@ number always names one (in, out) pair, and crossover never produces two genes f
 that splits a connection whose split node it already holds, after re-enabling it, gets a fresh node id.)
 With ``node_add_new_ids`` (neat-python's rule) every split gets a fresh node id, and so new genes.
 
+``innovation_scope = "generation"`` keeps the paper's list (and neat-python's) instead: a pair first created in an
+earlier generation gets a new number when it is created again (after a deletion, or in another lineage), so
+one (in, out) pair may hold several numbers in a population; within a generation the same pair still gets
+one number.
+
 All lookups and insertions are vectorised over the structural mutations of a whole generation.
 """
 
@@ -31,6 +36,7 @@ class InnovationRecord:
     split_nodes: np.ndarray  # (S,) int32, node id created by that split
     next_innovation: int
     next_node_id: int
+    generation_first: int = 0  # innovation_scope = "generation": numbers below it are earlier generations'
 
     @classmethod
     def from_population(cls, population, next_node_id: int) -> "InnovationRecord":
@@ -42,14 +48,22 @@ class InnovationRecord:
         return cls(keys, innovations, np.zeros(0, np.int32), np.zeros(0, np.int32),
                    int(innovations.max(initial=-1)) + 1, int(next_node_id))
 
-    def connections(self, conn_in: np.ndarray, conn_out: np.ndarray):
+    def new_generation(self) -> "InnovationRecord":
+        """The record at the start of a generation's mutations, for ``innovation_scope = "generation"``:
+        the pairs created so far get new numbers when they are created again."""
+        return dataclasses.replace(self, generation_first=self.next_innovation)
+
+    def connections(self, conn_in: np.ndarray, conn_out: np.ndarray, per_generation: bool = False):
         """Innovation numbers of the connections (in, out) and the updated record.
 
-        Pairs seen before keep their number; new pairs get consecutive new numbers, the same pair within
-        the call getting the same number.
+        Pairs seen before keep their number (``per_generation``: only those numbered since
+        ``new_generation``); new pairs get consecutive new numbers, the same pair within the call getting
+        the same number.
         """
         keys = pair_keys(conn_in, conn_out)
         found, innovations = _lookup(self.pair_keys, self.pair_innovations, keys)
+        if per_generation:
+            found &= innovations >= self.generation_first
         new_keys, inverse = unique(keys[~found])
         new_innovations = (self.next_innovation + np.arange(new_keys.size)).astype(np.int32)
         innovations[~found] = new_innovations[inverse]
@@ -74,8 +88,15 @@ class InnovationRecord:
         return ids, dataclasses.replace(self, next_node_id=self.next_node_id + count)
 
     def _insert(self, key_field, value_field, new_keys, new_values, **counters) -> "InnovationRecord":
+        """The record with ``new_keys`` (sorted, distinct) mapped to ``new_values``: keys it holds get the new
+        value (a pair numbered anew in a later generation), the others are inserted."""
         keys, values = getattr(self, key_field), getattr(self, value_field)
         if new_keys.size:
+            held, _ = _lookup(keys, values, new_keys)
+            if held.any():
+                values = values.copy()
+                values[np.searchsorted(keys, new_keys[held])] = new_values[held]
+                new_keys, new_values = new_keys[~held], new_values[~held]
             at = np.searchsorted(keys, new_keys)
             keys = np.insert(keys, at, new_keys)
             values = np.insert(values, at, new_values)
@@ -84,14 +105,14 @@ class InnovationRecord:
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {"pair_keys": self.pair_keys, "pair_innovations": self.pair_innovations,
                 "split_innovations": self.split_innovations, "split_nodes": self.split_nodes,
-                "counters": np.array([self.next_innovation, self.next_node_id], np.int64)}
+                "counters": np.array([self.next_innovation, self.next_node_id, self.generation_first], np.int64)}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "InnovationRecord":
-        next_innovation, next_node_id = (int(v) for v in arrays["counters"])
+        counters = [int(v) for v in arrays["counters"]]  # files before innovation_scope hold two
         return cls(arrays["pair_keys"].astype(np.int64), arrays["pair_innovations"].astype(np.int32),
                    arrays["split_innovations"].astype(np.int32), arrays["split_nodes"].astype(np.int32),
-                   next_innovation, next_node_id)
+                   *counters[:3])
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, InnovationRecord):

@@ -112,6 +112,8 @@ def mutate(pop: Population, rows: np.ndarray, config: NEATConfig, rng: np.random
     The structural mutations are drawn first, so that with ``mutate_attributes_with_structure = false`` the
     structurally mutated offspring keep their parents' weights (and other attributes) unchanged.
     """
+    if config.innovation_scope == "generation":  # these mutations are one generation's
+        record = record.new_generation()
     chosen = StructuralChoices(*(rows & mask for mask in structural_choices(config, rng, pop.size)))
     structural = chosen.add_node | chosen.add_conn | chosen.delete_node | chosen.delete_conn
     attribute_rows = rows if config.mutate_attributes_with_structure else rows & ~structural
@@ -236,7 +238,8 @@ def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np
             again, inverse = unique(split[held])
             fresh, record = record.fresh_node_ids(again.size)
             new_node[held] = fresh[inverse]
-    innovations, record = record.connections(np.stack([a, new_node], 1), np.stack([new_node, b], 1))
+    innovations, record = record.connections(np.stack([a, new_node], 1), np.stack([new_node, b], 1),
+                                             config.innovation_scope == "generation")
 
     pop.conn_enabled[genomes, slot] = False
     n = n_nodes
@@ -304,7 +307,7 @@ def add_connections(pop: Population, selected: np.ndarray, config: NEATConfig, r
         return pop, record
     rows = np.arange(genomes.size)
     u, v = node_id[rows, flat // n_slots], node_id[rows, flat % n_slots]
-    innovations, record = record.connections(u, v)
+    innovations, record = record.connections(u, v, config.innovation_scope == "generation")
     c = n_conns
     pop.conn_in[genomes, c] = u
     pop.conn_out[genomes, c] = v

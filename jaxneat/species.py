@@ -21,6 +21,7 @@ import numpy as np
 from jaxneat.arrays import group_ranks, run_starts, unique
 from jaxneat.config import NEATConfig
 from jaxneat.genome import Population
+from jaxneat.innovation import pair_keys
 from jaxneat.node_distance import node_distance
 
 
@@ -34,8 +35,8 @@ class _Reference:
     row by row and flat, so the genes of a (genome, reference) pair are one gather each.
     """
 
-    def __init__(self, ref: Population, rows=None, enabled: bool = False):
-        innovation, valid, weight = _genes(ref, rows)
+    def __init__(self, ref: Population, rows=None, enabled: bool = False, by_pair: bool = False):
+        innovation, valid, weight = _genes(ref, rows, by_pair)
         self.innovations = unique(innovation[valid])[0]
         self.count = valid.sum(axis=1, dtype=np.int32)
         k, width = valid.shape[0], self.innovations.size
@@ -195,25 +196,31 @@ def _last_innovations(innovation: np.ndarray, count: np.ndarray) -> np.ndarray:
     return last
 
 
-def _genes(pop: Population, rows=None):
-    """(innovation, valid, weight) of the genomes ``rows`` (all by default), trimmed to the used slots."""
+def _genes(pop: Population, rows=None, by_pair: bool = False):
+    """(innovation, valid, weight) of the genomes ``rows`` (all by default), trimmed to the used slots;
+    ``by_pair``: each gene's (in, out) pair key instead of its innovation (neat-python matches genes by pair;
+    the keys are then not in slot order)."""
     valid = pop.conn_valid if rows is None else pop.conn_valid.take(rows, axis=0)
     used = int(valid.sum(axis=1).max(initial=0))
-    if rows is None:
-        return pop.conn_innovation[:, :used], valid[:, :used], pop.conn_weight[:, :used]
-    return (pop.conn_innovation[:, :used].take(rows, axis=0), valid[:, :used],
-            pop.conn_weight[:, :used].take(rows, axis=0))
+
+    def field(name):
+        values = getattr(pop, name)[:, :used]
+        return values if rows is None else values.take(rows, axis=0)
+
+    ids = pair_keys(field("conn_in"), field("conn_out")) if by_pair else field("conn_innovation")
+    return ids, valid[:, :used], field("conn_weight")
 
 
 def compatibility(a: Population, b: Population, config: NEATConfig) -> np.ndarray:
     """(len(a), len(b)) compatibility distances between every genome of ``a`` and every genome of ``b``.
 
-    ``compatibility_distance = "neat-python"``: neat-python's, (c1 E + c2 D + c3 sum over the matching genes
-    of (|weight difference| + [enabled flags differ])) / N, plus its node genes' part
+    ``compatibility_distance = "neat-python"``: neat-python's, genes matched by (in, out) pair (so also where
+    one pair holds several innovation numbers, ``innovation_scope = "generation"``), (c2 (E + D) + c3 sum over
+    the matching genes of (|weight difference| + [enabled flags differ])) / N, plus its node genes' part
     (``jaxneat.node_distance``)."""
-    neat_python = config.compatibility_distance == "neat-python"
-    ref = _Reference(b, enabled=neat_python)
-    innovation, valid, weight = _genes(a)
+    neat_python = config.compatibility_distance == "neat-python"  # genes match by (in, out) pair
+    ref = _Reference(b, enabled=neat_python, by_pair=neat_python)
+    innovation, valid, weight = _genes(a, by_pair=neat_python)
     slot_column = ref.columns(innovation, valid)
     distance, matching = ref.gene_distance(innovation, valid, slot_column, config)
     genome, other = np.nonzero(matching > 0)

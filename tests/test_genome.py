@@ -71,6 +71,16 @@ def test_validate_catches_violations():
     cyclic = Population.from_genomes([pop.genome(0)], node_capacity=8, conn_capacity=16)
     with pytest.raises(ValueError, match="genome 0: the connections contain a cycle"):
         validate(_with_cycle(cyclic))
+    # one (in, out) pair with two numbers: across genomes only where numbers are per generation, never twice
+    # in one genome
+    bad = pop.copy()
+    bad.conn_innovation[1, -1] += 50
+    validate(bad, one_number_per_pair=False)
+    with pytest.raises(ValueError, match="one \\(in, out\\) pair has two innovations"):
+        validate(bad)
+    bad.conn_in[1, 1], bad.conn_out[1, 1] = bad.conn_in[1, 0], bad.conn_out[1, 0]
+    with pytest.raises(ValueError, match="genome 1: two connection genes join the same \\(in, out\\) pair"):
+        validate(bad, one_number_per_pair=False)
 
 
 def _with_cycle(pop):

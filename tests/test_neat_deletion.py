@@ -152,7 +152,7 @@ def test_the_neat_python_preset_deletes_and_counts_in_info():
         state, info = neat.tell(state, np.random.default_rng(state.generation).random(50))
         for key in deleted:
             deleted[key] += info[key]
-    validate(state.population)
+    validate(state.population, one_number_per_pair=False)  # the preset numbers genes per generation
     assert deleted["nodes_deleted"] > 0 and deleted["conns_deleted"] > 50
 
 

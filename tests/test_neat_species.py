@@ -223,7 +223,7 @@ def test_champion_representatives_are_what_the_next_speciation_compares_with(mon
 
 def neat_python_distance(g, h, c):
     """neat-python 2.0's DefaultGenome.distance, written out in plain Python: node genes (output and hidden
-    nodes) matched by id, connection genes by innovation (here one per (in, out) pair, as neat-python's keys)."""
+    nodes) matched by id, connection genes by their (in, out) pair (neat-python's keys)."""
     def part(a, b, gene_distance):
         if not a and not b:
             return 0.0
@@ -236,7 +236,8 @@ def neat_python_distance(g, h, c):
                 in zip(x.node_id, x.node_kind, x.node_bias, x.node_response, x.node_activation) if kind in (2, 3)}
 
     def connections(x):
-        return {int(i): (float(w), bool(e)) for i, w, e in zip(x.conn_innovation, x.conn_weight, x.conn_enabled)}
+        return {(int(i), int(o)): (float(w), bool(e)) for i, o, w, e in zip(x.conn_in, x.conn_out, x.conn_weight,
+                                                                             x.conn_enabled)}
 
     node_gene = lambda p, q: abs(p[0] - q[0]) + abs(p[1] - q[1]) + (p[2] != q[2])  # noqa: E731
     conn_gene = lambda p, q: abs(p[0] - q[0]) + (p[1] != q[1])  # noqa: E731
@@ -251,6 +252,11 @@ def test_neat_python_distance_matches_a_plain_transcription():
                             activation_options=("neat_python_sigmoid", "tanh"), compatibility_distance="neat-python")
     pop = evolved(c, 2, 15)
     assert pop.hidden_count().max() >= 2 and np.any(pop.conn_valid & ~pop.conn_enabled)
+    # the preset numbers genes per generation: some (in, out) pairs hold several innovation numbers here, and
+    # matching those by innovation would give other distances
+    keys = (pop.conn_in[pop.conn_valid].astype(np.int64) << 32) | pop.conn_out[pop.conn_valid]
+    pairs_and_numbers = np.unique(np.stack([keys, pop.conn_innovation[pop.conn_valid]], 1), axis=0)
+    assert np.unique(pairs_and_numbers[:, 0]).size < len(pairs_and_numbers)
     d = compatibility(pop, pop, c)
     expected = np.array([[neat_python_distance(pop.genome(i), pop.genome(j), c) for j in range(pop.size)]
                          for i in range(pop.size)])
