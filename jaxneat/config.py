@@ -114,6 +114,9 @@ class NEATConfig:
     # both parents carry the same genes and weights (then the child would be a copy)
     interspecies_mating_rate: float = 0.001
     crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
+    crossover_enabled_rule: str = "paper"  # with this probability, else enabled ("paper": every gene, matching
+    # or not); "neat-python": a matching gene's flag comes from either parent at random and is then disabled
+    # with this probability if either parent's is, disjoint and excess genes keep their flag
     crossover_tie_genes: str = "union"  # parents of equal fitness: the child inherits the disjoint and excess
     # genes of both ("union"), of the parent with fewer genes only ("smaller", Stanley's reference code), or of
     # either parent, at random ("either", neat-python)
@@ -273,6 +276,7 @@ _CHOICES = {
     "species_fitness_func": ("max", "mean"),
     "fitness_offset": ("zero", "min"),
     "crossover_tie_genes": ("union", "smaller", "either"),
+    "crossover_enabled_rule": ("paper", "neat-python"),
     "innovation_scope": ("run", "generation"),
     "conn_add_pair": ("admissible", "random"),
     "offspring_allocation": ("proportional", "neat-python"),
@@ -475,8 +479,8 @@ PAPER_OPEN_CHOICES = {
 # neat-python's stock XOR example config (examples/xor/config-feedforward), with neat-python 2.0's rules: its
 # deletions, its drawn pair for a new connection, its choice of one parent's genes on a fitness tie, its
 # offspring allocation, its order of mutations, its speciation and distance, its splitting of disabled
-# connections, its new nodes' zero bias and ids, its innovation numbers of one generation and its sigmoid. The
-# difference that remains: its random streams are Python's.
+# connections, its new nodes' zero bias and ids, its innovation numbers of one generation, its crossover of
+# the enabled flags and its sigmoid. The difference that remains: its random streams are Python's.
 _NEAT_PYTHON = dict(
     pop_size=150,
     bias_node=False,
@@ -505,6 +509,7 @@ _NEAT_PYTHON = dict(
     mutate_only_prob=0.0,
     interspecies_mating_rate=0.0,
     crossover_disable_prob=0.75,
+    crossover_enabled_rule="neat-python",
     compatibility_threshold=3.0,
     compatibility_excess_coefficient=1.0,
     compatibility_disjoint_coefficient=1.0,

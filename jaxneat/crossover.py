@@ -2,7 +2,9 @@
 
 Matching genes are inherited at random from either parent; disjoint and excess genes come from the fitter
 parent, or from both parents when their fitness is equal. A gene disabled in either parent is disabled in the
-child with probability ``crossover_disable_prob`` (0.75 in the paper). Matching node genes take their
+child with probability ``crossover_disable_prob`` (0.75 in the paper), else enabled; with
+``crossover_enabled_rule = "neat-python"`` only matching genes follow a rule, neat-python's: the flag of either
+parent at random, then disabled with that probability if either parent's is. Matching node genes take their
 attributes (bias, response, activation) from either parent at random.
 
 The union of two feed-forward parents' genes can close a cycle. Such a child keeps the fitter parent's
@@ -39,10 +41,16 @@ def crossover(children: Population, rows: np.ndarray, parents: Population, other
     match = np.flatnonzero(found)
     from_other = match[rng.random(match.size) < 0.5]
     weight[from_other] = parents.conn_weight[parent_row[from_other], parent_slot[from_other]]
-    disabled = ~enabled
-    disabled[match] |= ~parents.conn_enabled[parent_row[match], parent_slot[match]]
-    relapse = np.flatnonzero(disabled)
-    enabled[relapse] = rng.random(relapse.size) >= config.crossover_disable_prob
+    other_enabled = parents.conn_enabled[parent_row[match], parent_slot[match]]
+    if config.crossover_enabled_rule == "neat-python":  # only matching genes, and only ever disabled
+        either_disabled = ~enabled[match] | ~other_enabled
+        inherited = np.where(rng.random(match.size) < 0.5, other_enabled, enabled[match])
+        enabled[match] = inherited & ~(either_disabled & (rng.random(match.size) < config.crossover_disable_prob))
+    else:
+        disabled = ~enabled
+        disabled[match] |= ~other_enabled
+        relapse = np.flatnonzero(disabled)
+        enabled[relapse] = rng.random(relapse.size) >= config.crossover_disable_prob
     children.conn_weight[target, slot] = weight
     children.conn_enabled[target, slot] = enabled
 
@@ -82,8 +90,9 @@ def _inherit_both(child: Population, genomes: np.ndarray, other: Population, con
     _, node_known = node_slots(child.node_id[genomes], child.node_valid[genomes], other.node_id)
     extra_nodes = other.node_valid & ~node_known
     extra_enabled = other.conn_enabled & extra
-    relapse = extra & ~extra_enabled
-    extra_enabled |= relapse & (rng.random(extra.shape) >= config.crossover_disable_prob)
+    if config.crossover_enabled_rule == "paper":  # a disabled extra gene is enabled again with 1 - that
+        relapse = extra & ~extra_enabled
+        extra_enabled |= relapse & (rng.random(extra.shape) >= config.crossover_disable_prob)
     # Work on the used slots only: the children's valid prefix and the other parent's slots up to its last
     # unmatched gene.
     width = {"node": (int(child.node_count[genomes].max()), _used_width(extra_nodes)),

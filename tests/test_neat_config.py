@@ -38,6 +38,7 @@ def test_preset_overrides_and_neat_python_preset():
     assert (c.offspring_allocation, c.mutation_order, c.speciation, c.compatibility_distance) == ("neat-python",) * 4
     assert c.node_add_split_disabled and c.node_add_zero_bias and c.node_add_new_ids
     assert c.innovation_scope == "generation" and c.crossover_tie_genes == "either"
+    assert c.crossover_enabled_rule == "neat-python"
     assert c.activation_default == "neat_python_sigmoid"
 
 
@@ -65,6 +66,7 @@ def test_preset_overrides_and_neat_python_preset():
     (dict(mutation_order="structure_first"), "mutation_order"),
     (dict(innovation_scope="generation"), "crossover_tie_genes"),  # a union could hold one pair twice
     (dict(innovation_scope="species"), "innovation_scope"),
+    (dict(crossover_enabled_rule="stanley"), "crossover_enabled_rule"),
     (dict(speciation="neat-python", compatibility_distance="neat-python", compatibility_normalize_min_genes=0,
           compatibility_excess_coefficient=2.0), "compatibility_excess_coefficient"),
 ])

@@ -33,11 +33,11 @@ B = genome({0: (-0.1, True), 1: (-0.2, False), 2: (-0.3, True), 6: (1.0, True), 
 CONFIG = NEATConfig.preset("paper", num_inputs=2, num_outputs=1)
 
 
-def cross(a, b, n, union, seed=0):
+def cross(a, b, n, union, seed=0, config=CONFIG):
     parents = Population.from_genomes([a, b], node_capacity=8, conn_capacity=16)
     children = parents.take(np.zeros(n, np.int64))
     counts = {}
-    children = crossover(children, np.arange(n), parents, np.ones(n, np.int64), np.full(n, union), CONFIG,
+    children = crossover(children, np.arange(n), parents, np.ones(n, np.int64), np.full(n, union), config,
                          np.random.default_rng(seed), counts)
     validate(children)
     return [children.genome(i) for i in range(n)], counts
@@ -66,6 +66,23 @@ def test_gene_disabled_in_either_parent_is_disabled_with_probability_075():
     # innovation 0: disabled in A; 1: disabled in B; 2: enabled in both; 3-5: A only, enabled.
     assert abs(disabled_rate[0] - 0.75) < 0.03 and abs(disabled_rate[1] - 0.75) < 0.03
     assert np.all(disabled_rate[2:] == 0)
+
+
+def test_neat_pythons_rule_for_the_enabled_flag_touches_matching_genes_only():
+    # the fitter C against D. Matching: 0 disabled in C only, 1 disabled in both, 2 enabled in both;
+    # C's own genes: 3 disabled, 4 enabled
+    c = genome({0: (0.1, False), 1: (0.2, False), 2: (0.3, True), 3: (1.0, False), 4: (0.1, True)})
+    d = genome({0: (-0.1, True), 1: (-0.2, False), 2: (-0.3, True)})
+    n = 4000
+    # neat-python's DefaultConnectionGene.crossover: the flag of either parent (1/2 each), then disabled with
+    # 0.75 if either parent's is; copied genes keep theirs
+    neat_python = {0: 0.5 * 0.25, 1: 0.0, 2: 1.0, 3: 0.0, 4: 1.0}
+    paper = {0: 0.25, 1: 0.25, 2: 1.0, 3: 0.25, 4: 1.0}  # disabled in either parent: enabled with 0.25
+    for rule, expected in (("neat-python", neat_python), ("paper", paper)):
+        children, _ = cross(c, d, n, union=False, config=CONFIG.replace(crossover_enabled_rule=rule))
+        enabled = np.array([child.conn_enabled for child in children]).mean(axis=0)
+        for slot, p in expected.items():
+            assert abs(enabled[slot] - p) < 5 * np.sqrt(p * (1 - p) / n) + 1e-12, (rule, slot, enabled[slot])
 
 
 def test_equal_fitness_inherits_disjoint_and_excess_genes_of_both():
