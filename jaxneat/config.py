@@ -114,9 +114,9 @@ class NEATConfig:
     # both parents carry the same genes and weights (then the child would be a copy)
     interspecies_mating_rate: float = 0.001
     crossover_disable_prob: float = 0.75  # a gene disabled in either parent is disabled in the child
-    crossover_enabled_rule: str = "paper"  # with this probability, else enabled ("paper": every gene, matching
-    # or not); "neat-python": a matching gene's flag comes from either parent at random and is then disabled
-    # with this probability if either parent's is, disjoint and excess genes keep their flag
+    crossover_enabled_rule: str = "paper"  # where that probability applies: "paper", to every gene disabled in
+    # either parent (else it is enabled); "neat-python", to matching genes only, whose flag first comes from
+    # either parent at random (disjoint and excess genes keep their flag)
     crossover_tie_genes: str = "union"  # parents of equal fitness: the child inherits the disjoint and excess
     # genes of both ("union"), of the parent with fewer genes only ("smaller", Stanley's reference code), or of
     # either parent, at random ("either", neat-python)

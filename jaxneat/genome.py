@@ -30,6 +30,7 @@ import dataclasses
 import numpy as np
 
 from jaxneat.graph import has_cycle, node_slots
+from jaxneat.innovation import pair_keys
 
 NODE_INPUT, NODE_BIAS, NODE_HIDDEN, NODE_OUTPUT = 0, 1, 2, 3
 
@@ -285,11 +286,10 @@ def validate(pop: Population, feed_forward: bool = True, one_number_per_pair: bo
          "a connection ends in an input or bias node")
     if feed_forward:
         fail(has_cycle(pop.node_valid.shape[1], in_slot, out_slot, valid), "the connections contain a cycle")
-    keys = np.where(valid, (pop.conn_in.astype(np.int64) << 32) | pop.conn_out, -1 - np.arange(valid.shape[1]))
-    keys = np.sort(keys, axis=1)
+    keys = np.sort(np.where(valid, pair_keys(pop.conn_in, pop.conn_out), -1 - np.arange(valid.shape[1])), axis=1)
     fail(np.any(keys[:, 1:] == keys[:, :-1], axis=1), "two connection genes join the same (in, out) pair")
     innov = pop.conn_innovation[valid].astype(np.int64)
-    pair = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid].astype(np.int64)
+    pair = pair_keys(pop.conn_in[valid], pop.conn_out[valid])
     order = np.lexsort((pair, innov))
     same_innov = innov[order][1:] == innov[order][:-1]
     if np.any(same_innov & (pair[order][1:] != pair[order][:-1])):
