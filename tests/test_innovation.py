@@ -68,7 +68,11 @@ def test_runs_numbered_per_generation_never_hold_a_pair_twice_in_a_genome():
     for _ in range(25):
         state, _ = neat.tell(state, rng.random(c.pop_size))
         validate(state.population, one_number_per_pair=False)  # one gene per (in, out) pair in each genome
-    pop = state.population
+    assert some_pair_holds_several_numbers(state.population)
+
+
+def some_pair_holds_several_numbers(pop) -> bool:
+    """Whether some (in, out) pair holds more than one innovation number across the population's genomes."""
     keys = (pop.conn_in[pop.conn_valid].astype(np.int64) << 32) | pop.conn_out[pop.conn_valid]
     numbers = np.unique(np.stack([keys, pop.conn_innovation[pop.conn_valid]], 1), axis=0)
-    assert np.unique(numbers[:, 0]).size < len(numbers)  # some pairs hold several numbers across genomes
+    return np.unique(numbers[:, 0]).size < len(numbers)

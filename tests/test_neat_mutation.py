@@ -39,6 +39,15 @@ def python_has_cycle(genome):
     return any(n not in state and visit(n) for n in list(edges))
 
 
+def assert_one_record_number_per_pair(pop, record):
+    """Every gene's innovation is the record's one number for its (in, out) pair."""
+    valid = pop.conn_valid
+    keys = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid]
+    pos = np.searchsorted(record.pair_keys, keys)
+    assert np.array_equal(record.pair_keys[pos], keys)
+    assert np.array_equal(record.pair_innovations[pos], pop.conn_innovation[valid])
+
+
 def test_invariants_after_thousands_of_random_mutations():
     c = config(node_add_prob=0.4, conn_add_prob=0.6, enabled_mutate_rate=0.05, weight_mutate_genome_prob=1.0)
     pop, record = start(40, c)
@@ -52,12 +61,8 @@ def test_invariants_after_thousands_of_random_mutations():
     for i in range(pop.size):
         assert not python_has_cycle(pop.genome(i))
     # Every gene's innovation is the record's number for its (in, out) pair; ids below the counters.
-    valid = pop.conn_valid
-    keys = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid]
-    pos = np.searchsorted(record.pair_keys, keys)
-    assert np.array_equal(record.pair_keys[pos], keys)
-    assert np.array_equal(record.pair_innovations[pos], pop.conn_innovation[valid])
-    assert pop.conn_innovation[valid].max() < record.next_innovation
+    assert_one_record_number_per_pair(pop, record)
+    assert pop.conn_innovation[pop.conn_valid].max() < record.next_innovation
     assert pop.node_id[pop.node_valid].max() < record.next_node_id
     # Every node split of the record's connections created the recorded node (or a fresh re-split id).
     assert np.all(np.diff(record.split_innovations) > 0)
@@ -347,8 +352,4 @@ def test_new_node_ids_name_one_split_for_the_run_or_every_mutation_with_node_add
         else:  # one node per split pair, shared by the genomes that split it (each genome splits a pair
             # once: the split disables it)
             assert all(len(p) == 1 for p in split_of.values()) and len(split_of) == len(pairs) < pop.size
-        # every gene's innovation is still the record's one number for its (in, out) pair
-        valid = pop.conn_valid
-        keys = (pop.conn_in[valid].astype(np.int64) << 32) | pop.conn_out[valid]
-        pos = np.searchsorted(record.pair_keys, keys)
-        assert np.array_equal(record.pair_innovations[pos], pop.conn_innovation[valid])
+        assert_one_record_number_per_pair(pop, record)

@@ -11,6 +11,7 @@ from jaxneat.neat import NEAT
 from jaxneat.reproduction import Fitness, reproduce
 from jaxneat.species import _BOUND_SLOTS, SpeciesSet, _genes, _Reference, compatibility, speciate
 from test_neat_crossover import A, B
+from test_innovation import some_pair_holds_several_numbers
 
 CONFIG = NEATConfig.preset("paper", num_inputs=2, num_outputs=1)
 
@@ -254,9 +255,7 @@ def test_neat_python_distance_matches_a_plain_transcription():
     assert pop.hidden_count().max() >= 2 and np.any(pop.conn_valid & ~pop.conn_enabled)
     # the preset numbers genes per generation: some (in, out) pairs hold several innovation numbers here, and
     # matching those by innovation would give other distances
-    keys = (pop.conn_in[pop.conn_valid].astype(np.int64) << 32) | pop.conn_out[pop.conn_valid]
-    pairs_and_numbers = np.unique(np.stack([keys, pop.conn_innovation[pop.conn_valid]], 1), axis=0)
-    assert np.unique(pairs_and_numbers[:, 0]).size < len(pairs_and_numbers)
+    assert some_pair_holds_several_numbers(pop)
     d = compatibility(pop, pop, c)
     expected = np.array([[neat_python_distance(pop.genome(i), pop.genome(j), c) for j in range(pop.size)]
                          for i in range(pop.size)])
