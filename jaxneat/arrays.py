@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_EMPTY_KEY = (1 << 31) - 1  # larger than any node id or innovation number (int32)
+EMPTY_KEY = (1 << 31) - 1  # larger than any node id or innovation number (int32)
 
 
 def row_keys(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -15,7 +15,7 @@ def row_keys(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     ``np.searchsorted`` looks values up in every row at once.
     """
     rows = np.arange(values.shape[0], dtype=np.int64)[:, None] << 32
-    return rows | np.where(valid, values, _EMPTY_KEY).astype(np.int64)
+    return rows | np.where(valid, values, EMPTY_KEY).astype(np.int64)
 
 
 def lookup(sorted_values: np.ndarray, sorted_valid: np.ndarray, queries: np.ndarray,

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxneat.arrays import lookup, row_keys, unique, used_width
+from jaxneat.arrays import EMPTY_KEY, lookup, unique, used_width
 from jaxneat.activations import activation_index
 from jaxneat.config import NEATConfig
 from jaxneat.deletion import delete_connections, delete_nodes
@@ -188,16 +188,20 @@ def sort_genes(pop: Population, genomes: np.ndarray) -> None:
     for fields, key_field, valid_field in ((NODE_FIELDS, "node_id", "node_valid"),
                                            (CONN_FIELDS, "conn_innovation", "conn_valid")):
         # Slots past the rows' last valid gene are empty everywhere and stay where they are.
-        used = used_width(getattr(pop, valid_field)[genomes])
-        keys = row_keys(getattr(pop, key_field)[genomes, :used], getattr(pop, valid_field)[genomes, :used])
+        valid = getattr(pop, valid_field).take(genomes, axis=0)
+        used = used_width(valid)
+        keys = np.where(valid[:, :used], getattr(pop, key_field).take(genomes, axis=0)[:, :used], EMPTY_KEY)
         unsorted = np.any(keys[:, 1:] < keys[:, :-1], axis=1)
-        rows, keys = genomes[unsorted], keys[unsorted]
-        if rows.size == 0:
+        if not unsorted.any():
             continue
-        order = np.argsort(keys, axis=1, kind="stable")
+        rows = genomes[unsorted]
+        # One flat gather and one flat scatter per field: every field has the same (P, capacity) layout.
+        row_start = (rows * valid.shape[1])[:, None]
+        source = row_start + np.argsort(keys[unsorted], axis=1, kind="stable")
+        target = row_start + np.arange(used)
         for name in fields:
             field = getattr(pop, name)
-            field[rows, :used] = np.take_along_axis(field[rows, :used], order, axis=1)
+            np.put(field, target, np.take(field, source))
 
 
 def add_nodes(pop: Population, selected: np.ndarray, config: NEATConfig, rng: np.random.Generator,

@@ -53,6 +53,9 @@ LOG = logging.getLogger("jaxneat")
 # Smallest list: small populations (e.g. the shards of a few genomes) get lists of one size, so XLA's CPU
 # kernels, which depend on the operand sizes, and with them the outputs' last bits, are the same.
 MIN_LIST = 256
+# Node slots are looked up in a dense (genome, id) table while it has at most this many entries per lookup
+# (node ids stay small when splits reuse them; with a fresh id per split they grow, and a sort is cheaper).
+_DENSE_LOOKUP_FACTOR = 8
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[],
@@ -198,24 +201,35 @@ def _connection_slots(population: Population, active: np.ndarray):
                    population.conn_out.max(initial=0))) + 2
     v_p, v_n = np.nonzero(valid)  # only valid nodes and active connections are looked up
     keys = v_p * span + ids[v_p, v_n]
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
-    dup = np.flatnonzero(sorted_keys[1:] == sorted_keys[:-1])
-    if dup.size:
-        key = sorted_keys[dup[0]]
-        raise ValueError(f"genome {key // span}: node id {key % span} appears in two valid node slots")
     a_p, a_c = np.nonzero(active)
+    queries = [getattr(population, name)[a_p, a_c].astype(np.int64) for name in ("conn_in", "conn_out")]
+    if P * span <= _DENSE_LOOKUP_FACTOR * (keys.size + 2 * a_p.size):
+        # A table of every (genome, id): two gathers instead of a sort and two binary searches.
+        table = np.full(P * span, -1, np.int32)
+        table[keys] = v_n
+        held = np.bincount(keys, minlength=P * span)
+        dup = np.flatnonzero(held > 1)
+        find = lambda query: table[query]  # noqa: E731
+    else:
+        order = np.argsort(keys, kind="stable")
+        sorted_keys = keys[order]
+        dup = sorted_keys[np.flatnonzero(sorted_keys[1:] == sorted_keys[:-1])]
+
+        def find(query):
+            pos = np.minimum(np.searchsorted(sorted_keys, query), max(len(sorted_keys) - 1, 0))
+            found = sorted_keys[pos] == query if len(sorted_keys) else np.zeros(len(query), bool)
+            return np.where(found, v_n[order[pos]], -1)
+    if dup.size:
+        raise ValueError(f"genome {dup[0] // span}: node id {dup[0] % span} appears in two valid node slots")
     slots = []
-    for name in ("conn_in", "conn_out"):
-        node = getattr(population, name)[a_p, a_c].astype(np.int64)
-        query = a_p * span + np.clip(node, 0, span - 1)
-        pos = np.minimum(np.searchsorted(sorted_keys, query), max(len(sorted_keys) - 1, 0))
-        missing = (sorted_keys[pos] != query) | (node < 0) if len(sorted_keys) else np.ones(len(query), bool)
+    for name, node in zip(("conn_in", "conn_out"), queries):
+        slot = find(a_p * span + np.clip(node, 0, span - 1))
+        missing = (slot < 0) | (node < 0)
         if missing.any():
             i = np.flatnonzero(missing)[0]
             raise ValueError(f"genome {a_p[i]}: connection slot {a_c[i]} ({name}) refers to node id {node[i]}, "
                              "which is not a valid node of that genome")
-        slots.append(v_n[order[pos]])
+        slots.append(slot)
     in_slot, out_slot = (np.zeros((P, population.conn_capacity), np.int64) for _ in range(2))
     in_slot[a_p, a_c], out_slot[a_p, a_c] = slots
     return in_slot, out_slot, (a_p, a_c, *slots)

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxneat import network
+from jaxneat import network, network_build
 from jaxneat.activations import ACTIVATION_NAMES
 from jaxneat.genome import NODE_BIAS, NODE_HIDDEN, NODE_INPUT, NODE_OUTPUT, Population
 from jaxneat.network import (
@@ -439,3 +439,29 @@ def test_bad_input_gets_a_clear_error():
     pop.node_kind[2, 3] = NODE_HIDDEN
     with pytest.raises(ValueError, match="genome 2: fixed node slots"):
         compile_networks(pop)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_node_lookup_by_table_and_by_sort_agree(case, monkeypatch):
+    """Node ids are looked up in a dense (genome, id) table while the ids are small and by a sort otherwise:
+    both give the same arrays, and the same errors."""
+    seed, n_in, n_out, bias, n_cap, c_cap, max_hidden = case
+    pop = random_population(np.random.default_rng(seed), 10, n_in, n_out, bias, n_cap, c_cap, max_hidden)
+    compiled = {}
+    for path, factor in (("table", 10**9), ("sort", 0)):
+        monkeypatch.setattr(network_build, "_DENSE_LOOKUP_FACTOR", factor)
+        compiled[path] = compile_networks(pop)
+        bad = dataclasses.replace(pop, conn_in=pop.conn_in.copy())
+        row, slot = np.argwhere(pop.conn_valid & pop.conn_enabled)[-1]
+        bad.conn_in[row, slot] = int(pop.node_id.max()) + 1  # no node has it
+        with pytest.raises(ValueError, match=f"genome {row}: connection slot {slot} .* node id"):
+            compile_networks(bad)
+        hidden = np.argwhere(pop.node_valid & (pop.node_kind == NODE_HIDDEN))
+        if hidden.size:  # a hidden node given the id of input 0 (the fixed slots must agree across genomes)
+            (genome, node), bad = hidden[0], dataclasses.replace(pop, node_id=pop.node_id.copy())
+            bad.node_id[genome, node] = bad.node_id[genome, 0]
+            with pytest.raises(ValueError, match=f"genome {genome}: node id {bad.node_id[genome, 0]} appears in two"):
+                compile_networks(bad)
+    for name, table in vars(compiled["table"]).items():
+        if isinstance(table, np.ndarray):
+            np.testing.assert_array_equal(table, getattr(compiled["sort"], name), err_msg=name)
