@@ -18,9 +18,11 @@ moves a contiguous row of samples:
 3. Every output is ``activation(its GEMM row + its connections from non-input nodes)`` in one final step.
 
 The population-wide lists (the pool rows' nodes, the connections into level nodes, those into outputs) are
-scattered from the per-genome index arrays of ``Networks`` inside the traced function, with the static sizes
-of ``Networks.sizes``. Every list is walked a block at a time (``NODE_BLOCK`` nodes, ``CONN_BLOCK``
-connections) up to its entries in use, so its reserved size costs memory but no work.
+built from the per-genome index arrays of ``Networks`` inside the traced function, with the static sizes
+of ``Networks.sizes``: one scatter per list places each element's index at its entry, and every field of
+the list is then a gather (a scatter costs every element of the (P, C) arrays, most of them unlisted).
+Every list is walked a block at a time (``NODE_BLOCK`` nodes, ``CONN_BLOCK`` connections) up to its
+entries in use, so its reserved size costs memory but no work.
 ``forward`` (one genome, e.g. under ``jax.vmap``) evaluates instead every connection from a non-input node
 once per depth step (Jacobi sweeps over the genome's own slots, as many as the depth capacity needs):
 simpler, it reads none of the list fields, and it is what the tests compare the lists against.
@@ -110,11 +112,19 @@ class _Lists(NamedTuple):
     num_final: jax.Array  # () connections into outputs
 
 
-def _scatter(size: int, entries, values, fill):
-    """A list of ``size`` entries holding ``values`` at ``entries`` (flat; entries outside are dropped)."""
-    entries, values = entries.reshape(-1), values.reshape(-1)
-    entries = jnp.where(entries >= 0, entries, size)
-    return jnp.full(size, fill, values.dtype).at[entries].set(values, mode="drop")
+def _inverse(size: int, entries) -> jax.Array:
+    """(size,) for each entry of a list, the flat index of the element ``entries`` (P, M) places there (each
+    element's entry, or -1 for none); ``entries.size`` (the padding element of ``_listed``) where none is.
+    One scatter per list: its fields are then gathers, far cheaper than a scatter of every element."""
+    entries = entries.reshape(-1)
+    elements = jnp.arange(entries.size, dtype=jnp.int32)
+    return jnp.full(size, entries.size, jnp.int32).at[jnp.where(entries >= 0, entries, size)].set(
+        elements, mode="drop")
+
+
+def _listed(values, inverse, fill):
+    """The list of ``values`` (P, M) by ``inverse`` (``_inverse``), ``fill`` at the entries no element fills."""
+    return jnp.concatenate([values.reshape(-1), jnp.full(1, fill, values.dtype)])[inverse]
 
 
 def _ends(level, L: int, first: int = 0):
@@ -136,34 +146,38 @@ def _population_lists(nets: Networks) -> _Lists:
 
     position = jnp.arange(P * K, dtype=jnp.int32).reshape(P, K)
     pool = nets.node_pool
-    z_row = _scatter(rows, pool, position, 0)
+    pool_rows = _inverse(rows, pool)
+    z_row = _listed(position, pool_rows, 0)
     zero_row = rows
     source_row = jnp.take_along_axis(pool, nets.conn_src, 1)
     source_row = jnp.where(source_row >= 0, source_row, zero_row)
     target_row = jnp.take_along_axis(pool, nets.conn_col, 1)
     w = jnp.where(nets.conn_inner, nets.conn_weight * jnp.take_along_axis(response, nets.conn_col, 1), 0.0)
-    entry, final = nets.conn_level_entry, nets.conn_final_entry
     genome = jnp.arange(P, dtype=jnp.int32)[:, None]
-    conn_level = jnp.where(entry >= 0, jnp.take_along_axis(nets.node_level, nets.conn_col, 1), -1)
-    level_conns = s.level_conns + CONN_BLOCK
+    level_entries = _inverse(s.level_conns + CONN_BLOCK, nets.conn_level_entry)
+    final_entries = _inverse(s.final + CONN_BLOCK, nets.conn_final_entry)
+    node_start = _ends(nets.node_level, L, s.sources)
+    tgt = _listed(target_row, level_entries, zero_row)
     return _Lists(
         w_in=w_in,
         w_out=w_in[:, :O].reshape(-1, w_in.shape[2]),
         out_act=nets.node_act[:, :O].reshape(-1),
         z_row=z_row,
-        act=_scatter(rows, pool, nets.node_act, 0),
+        act=_listed(nets.node_act, pool_rows, 0),
         w_row=w_in.reshape(P * K, -1)[z_row],
         num_sources=jnp.sum((pool >= 0) & (pool < s.sources), dtype=jnp.int32),
-        node_start=_ends(nets.node_level, L, s.sources),
+        node_start=node_start,
         num_levels=jnp.max(nets.levels),
-        src=_scatter(level_conns, entry, source_row, zero_row),
-        tgt=_scatter(level_conns, entry, target_row, zero_row),
-        w=_scatter(level_conns, entry, w, 0.0),
-        conn_start=_ends(conn_level, L),
-        final_src=_scatter(s.final + CONN_BLOCK, final, source_row, zero_row),
-        final_tgt=_scatter(s.final + CONN_BLOCK, final, genome * O + nets.conn_col, P * O),
-        final_w=_scatter(s.final + CONN_BLOCK, final, w, 0.0),
-        num_final=jnp.sum(final >= 0, dtype=jnp.int32),
+        src=_listed(source_row, level_entries, zero_row),
+        tgt=tgt,
+        w=_listed(w, level_entries, 0.0),
+        # The list is sorted by target row, and the rows by level (padding last: the zero row), so each
+        # level's connections start where the targets reach its first row.
+        conn_start=jnp.searchsorted(tgt, node_start, side="left").astype(jnp.int32),
+        final_src=_listed(source_row, final_entries, zero_row),
+        final_tgt=_listed(genome * O + nets.conn_col, final_entries, P * O),
+        final_w=_listed(w, final_entries, 0.0),
+        num_final=jnp.sum(nets.conn_final_entry >= 0, dtype=jnp.int32),
     )
 
 

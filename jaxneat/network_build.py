@@ -11,7 +11,7 @@ feed another node get a row in the device's value pool: the depth-1 ones ("sourc
 ones ("level nodes", a node of depth d on level d - 2) level after level. Every connection from a non-input
 node gets an entry in the list of connections into level nodes (level after level) or in the list of
 connections into outputs. ``Networks`` stores all of this as per-genome (P, ...) index arrays; the device
-(``jaxneat.network``) scatters them into the population-wide lists inside the traced function and loops
+(``jaxneat.network``) builds the population-wide lists from them inside the traced function and loops
 over the entries in use, a block at a time.
 
 Shapes are fixed for a run: every array shape and static field depends only on the population size P, the
