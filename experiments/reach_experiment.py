@@ -3,7 +3,7 @@
 Build the training sets, evolve the Position-Angle network and the Angle-Activation network(s) with NEAT (a
 schedule of fitness stages each, `experiments.training`), evaluate closed-loop reaching on held-out targets
 for every listed controller combination, draw the figures. The schema's defaults are the quick settings
-(`experiments/configs/quick.toml`): an empty config runs the working design end to end in a few minutes. The
+(`experiments/configs/quick.toml`): an empty config runs the working design end to end in 1-2 minutes. The
 tables of the training sets and of the network scalings live beside the code they configure
 (`experiments.datasets`, `experiments.features`); `experiments.seeds` runs the whole experiment once per
 seed.
