@@ -391,8 +391,8 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
         to_representatives = _distances(pop, representatives, config)
         member = np.where((to_representatives < threshold).any(axis=1), 0, -1)
         member[representatives] = np.arange(k)
-        founders = _founders(pop, member, threshold, config, lambda rows, others: (
-            compatibility(pop.take(rows), pop.take(others), config) < threshold).any(axis=1))
+        founders, _ = _founders(pop, member, threshold, config, lambda rows, others: _first_true(
+            compatibility(pop.take(rows), pop.take(others), config) < threshold))
         candidates = np.concatenate([representatives, founders])
         # the closest of the new representatives and of the founders before the genome, within the threshold
         to_founders = _distances(pop, founders, config)
@@ -409,12 +409,10 @@ def speciate(pop: Population, species: SpeciesSet, threshold: float, config: NEA
         member = np.full(pop.size, -1, np.int64)
         if k:
             member = first_within(pop, None, _Reference(species.representatives), threshold, config)
-        founders = _founders(pop, member, threshold, config, lambda rows, others: first_within(
-            pop, rows, _Reference(pop, others), threshold, config) >= 0)
+        founders, joins = _founders(pop, member, threshold, config, lambda rows, others: first_within(
+            pop, rows, _Reference(pop, others), threshold, config))
         n_new = founders.size
-        # each genome left joins the first founder within the threshold (a founder: itself)
-        unassigned = np.flatnonzero(member < 0)
-        member[unassigned] = k + first_within(pop, unassigned, _Reference(pop, founders), threshold, config)
+        member = np.where(member < 0, k + joins, member)  # the first founder within the threshold
         sizes = np.bincount(member, minlength=k + n_new)
         alive = np.flatnonzero(sizes > 0)
         reindex = np.full(sizes.size, -1, np.int64)
@@ -455,26 +453,40 @@ def _closest_genomes(distance: np.ndarray) -> np.ndarray:
     return chosen
 
 
-def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEATConfig, within) -> np.ndarray:
+def _first_true(mask: np.ndarray) -> np.ndarray:
+    """(R,) the first column of each row of ``mask`` (R, M) that is True, -1 for none."""
+    return np.where(mask.any(axis=1), np.argmax(mask, axis=1), -1)
+
+
+def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEATConfig,
+              first_of) -> tuple[np.ndarray, np.ndarray]:
     """The genomes that found new species, in genome order: of those without a species (``member`` < 0),
-    each that lies within the threshold of no earlier founder (``within(rows, others)``: whether each genome
-    ``rows[i]`` lies within the threshold of one of the genomes ``others``).
+    each that lies within the threshold of no earlier founder (``first_of(rows, others)``: for each genome
+    ``rows[i]``, the first of the genomes ``others`` within the threshold of it, -1 for none). Also, for every
+    genome (P,), the first founder within the threshold of it, as an index into the founders: its own for a
+    founder, -1 for a genome that has a species.
 
     Resolved in blocks of up to ``_FOUNDER_BLOCK`` candidates: which of the block found a species among
-    themselves, then the candidates after the block that lie within the threshold of one of those are no
-    candidates any more.
+    themselves, then the candidates after the block that lie within the threshold of one of those join the
+    first of them and are no candidates any more.
     """
     remaining = np.flatnonzero(member < 0)
+    joins = np.full(member.size, -1, np.int64)
     founders = []
     while remaining.size:
         block = remaining[:_FOUNDER_BLOCK]
-        among = compatibility(pop.take(block), pop.take(block), config) < threshold
+        candidates = pop.take(block)
+        among = compatibility(candidates, candidates, config) < threshold
         founds = np.zeros(block.size, bool)
         for j in range(block.size):
             founds[j] = not np.any(among[j, :j] & founds[:j])
-        new_founders = block[founds]
-        founders.extend(new_founders)
+        np.fill_diagonal(among, True)  # a founder joins itself; a genome of the block, its first founder
+        joins[block] = len(founders) + (np.cumsum(founds) - 1)[_first_true(among & founds[None, :])]
+        first = len(founders)
+        founders.extend(block[founds])
         remaining = remaining[block.size:]
         if remaining.size:
-            remaining = remaining[~within(remaining, new_founders)]
-    return np.array(founders, np.int64)
+            found = first_of(remaining, block[founds])
+            joins[remaining[found >= 0]] = first + found[found >= 0]
+            remaining = remaining[found < 0]
+    return np.array(founders, np.int64), joins
