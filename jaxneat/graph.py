@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxneat.arrays import lookup, run_starts
+from jaxneat.arrays import lookup
 
 
 def node_slots(node_id: np.ndarray, node_valid: np.ndarray, ids: np.ndarray):
@@ -57,28 +57,28 @@ def longest_paths(base: np.ndarray, src: np.ndarray, dst: np.ndarray, genome_of_
     """Depth (P, N) of every node of P DAGs: the larger of ``base`` (P, N) and 1 + the depth of its deepest
     predecessor along the edges ``src -> dst`` (flat indices p * N + slot; ``genome_of_edge`` is p).
 
-    Jacobi relaxation: a DAG of N nodes converges within N sweeps, while a node on a cycle exceeds N after
-    N sweeps, which names the cyclic genomes.
+    Kahn's peeling, a round per depth: the edges out of the nodes whose depth is final are resolved and
+    removed, and a node whose last incoming edge is removed is final. Each edge is handled once (most leave
+    in the first round: in NEAT networks most connections come from the inputs). A round that finds no
+    edge to remove while some are left names the cyclic genomes: the edges left lie on or after a cycle.
     """
     P, N = base.shape
-    base = base.astype(np.int64).ravel()
-    depth = base.copy()
-    # Edges grouped by target once; a sweep is then one gather and one reduceat (much cheaper than
-    # np.maximum.at).
-    order = np.argsort(dst, kind="stable")
-    by_target_src, by_target_dst = src[order], dst[order]
-    first = np.flatnonzero(run_starts(by_target_dst))
-    target = by_target_dst[first]
-    base_at_target = base[target]
-    for _ in range(N + 1):
-        new = base.copy()
-        new[target] = np.maximum(base_at_target, np.maximum.reduceat(depth[by_target_src] + 1, first))
-        if np.array_equal(new, depth):
-            return depth.reshape(P, N)
-        depth = new
-    cyclic = np.unique(genome_of_edge[depth[dst] > N])
-    raise ValueError(f"genome {cyclic[0]}: the enabled connections contain a cycle (a feed-forward network "
-                     f"must be a DAG); cyclic genomes: {cyclic.tolist()}")
+    depth = base.astype(np.int64).ravel()
+    pending = np.bincount(dst, minlength=P * N)  # incoming edges not yet removed
+    final = pending == 0
+    while src.size:
+        out = final[src]
+        if not out.any():
+            cyclic = np.unique(genome_of_edge)
+            raise ValueError(f"genome {cyclic[0]}: the enabled connections contain a cycle (a feed-forward "
+                             f"network must be a DAG); cyclic genomes: {cyclic.tolist()}")
+        removed_src, removed_dst = src[out], dst[out]
+        np.maximum.at(depth, removed_dst, depth[removed_src] + 1)
+        np.subtract.at(pending, removed_dst, 1)
+        final[removed_dst] = pending[removed_dst] == 0
+        kept = ~out
+        src, dst, genome_of_edge = src[kept], dst[kept], genome_of_edge[kept]
+    return depth.reshape(P, N)
 
 
 def shortest_paths(sources: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:

@@ -72,10 +72,34 @@ def test_longest_and_shortest_paths_match_plain_python(seed):
         assert hops[g].tolist() == [shortest.get(j, 1) for j in range(nodes)]  # 1 for the unreached
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_longest_paths_with_a_base_and_any_slot_order_match_plain_python(seed):
+    """Nodes in random slot order (not topological), a base depth per node, several edges into one node,
+    duplicate edges: the depth is max(base, 1 + deepest predecessor), as a recursive search gives."""
+    rng = np.random.default_rng(100 + seed)
+    genomes, nodes = 40, 12
+    src, dst, mask, lists = random_graphs(seed + 10, genomes, nodes, edges=30, acyclic=True)
+    relabel = np.array([rng.permutation(nodes) for _ in range(genomes)])  # slot of node i in genome g
+    base = rng.integers(0, 3, (genomes, nodes))
+    g_of_edge, e = np.nonzero(mask)
+    flat_src = g_of_edge * nodes + relabel[g_of_edge, src[g_of_edge, e]]
+    flat_dst = g_of_edge * nodes + relabel[g_of_edge, dst[g_of_edge, e]]
+    depth = longest_paths(base, flat_src, flat_dst, g_of_edge)
+    for g, edges in enumerate(lists):
+        memo = {}
+
+        def longest(j):
+            if j not in memo:
+                memo[j] = max([base[g, relabel[g, j]]] + [longest(a) + 1 for a, b in edges if b == j])
+            return memo[j]
+
+        assert [depth[g, relabel[g, j]] for j in range(nodes)] == [longest(j) for j in range(nodes)]
+
+
 def test_longest_paths_names_a_cyclic_genome():
     # two genomes of 2 nodes (flat index p * 2 + slot): genome 0 is 0 -> 1, genome 1 also has 1 -> 0
     src, dst = np.array([0, 2, 3]), np.array([1, 3, 2])
-    with pytest.raises(ValueError, match="genome 1"):
+    with pytest.raises(ValueError, match=r"genome 1: .*cyclic genomes: \[1\]"):
         longest_paths(np.zeros((2, 2), np.int64), src, dst, np.array([0, 1, 1]))
 
 
