@@ -481,12 +481,12 @@ def _founders(pop: Population, member: np.ndarray, threshold: float, config: NEA
         for j in range(block.size):
             founds[j] = not np.any(among[j, :j] & founds[:j])
         np.fill_diagonal(among, True)  # a founder joins itself; a genome of the block, its first founder
-        joins[block] = len(founders) + (np.cumsum(founds) - 1)[_first_true(among & founds[None, :])]
-        first = len(founders)
-        founders.extend(block[founds])
+        first, new_founders = len(founders), block[founds]
+        joins[block] = first + (np.cumsum(founds) - 1)[_first_true(among & founds[None, :])]
+        founders.extend(new_founders)
         remaining = remaining[block.size:]
         if remaining.size:
-            found = first_of(remaining, block[founds])
+            found = first_of(remaining, new_founders)
             joins[remaining[found >= 0]] = first + found[found >= 0]
             remaining = remaining[found < 0]
     return np.array(founders, np.int64), joins
