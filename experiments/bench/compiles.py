@@ -7,7 +7,9 @@ first run counts the compiles a new process pays, the second those left once the
 Two user fitness functions are counted, each ``jax.jit``-ed once at module level: one through
 ``forward_population``, one through ``jax.vmap(forward)``; a compile is a trace of the function (a Python
 counter inside it). The generation split is measured on the ``forward_population`` fitness; neat-python runs
-its stock XOR config for ``--neat-python-generations`` generations on the same machine right after.
+its stock XOR config for ``--neat-python-generations`` generations interleaved with the first run, one of its
+generations after each of jaxneat's, so that both sides see the same machine (a shared machine's speed can
+change within a minute).
 ``--preset neat-python`` runs jaxneat with the settings of that config instead (its deletions included), for
 a comparison of the same algorithm; the differences that remain are listed with the preset
 (``jaxneat.config``).
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -49,14 +52,15 @@ def fitness_vmap(nets):
     return 4.0 - jnp.sum(jnp.square(out - Y), axis=1)
 
 
-def jaxneat_run(pop_size: int, generations: int, seed: int = 0, preset: str = "paper") -> dict:
+def jaxneat_run(pop_size: int, generations: int, seed: int = 0, preset: str = "paper",
+                after_generation: Callable[[int], object] | None = None) -> dict:
     """Per-generation seconds of networks, fitness and tell, the compiles of both fitness functions, and the
-    final population's size."""
+    final population's size. ``after_generation(g)`` runs after generation g (0-based), outside the timing."""
     neat = NEAT(NEATConfig.preset(preset, num_inputs=2, num_outputs=1, pop_size=pop_size))
     before = dict(TRACES)
     state = neat.init(seed)
     split = {"networks": [], "fitness": [], "tell": [], "total": []}
-    for _ in range(generations):
+    for generation in range(generations):
         start = time.perf_counter()
         nets = neat.networks(state)
         built = time.perf_counter()
@@ -68,6 +72,8 @@ def jaxneat_run(pop_size: int, generations: int, seed: int = 0, preset: str = "p
         for key, seconds in (("networks", built - start), ("fitness", evaluated - built),
                              ("tell", told - evaluated), ("total", told - start)):
             split[key].append(seconds)
+        if after_generation is not None:
+            after_generation(generation)
     pop = state.population
     return {"split": {k: np.array(v) for k, v in split.items()},
             "compiles": {k: TRACES[k] - before[k] for k in TRACES},
@@ -75,8 +81,9 @@ def jaxneat_run(pop_size: int, generations: int, seed: int = 0, preset: str = "p
             "hidden": float(pop.hidden_count().mean())}
 
 
-def neat_python_run(pop_size: int, generations: int, seed: int = 0) -> np.ndarray:
-    """Seconds per generation of neat-python's stock XOR config (fitness 4 - sum (o - t)^2)."""
+def neat_python_stepper(pop_size: int, seed: int = 0) -> Callable[[], float]:
+    """A function that runs the next generation of neat-python's stock XOR config (fitness 4 - sum (o - t)^2)
+    and returns its seconds."""
     import neat  # optional (the bench extra): imported only by the comparison that needs it
 
     config = neat_python_config(pop_size)
@@ -89,12 +96,13 @@ def neat_python_run(pop_size: int, generations: int, seed: int = 0) -> np.ndarra
             g.fitness = 4.0 - float(np.sum((out - XOR_Y) ** 2))
 
     population = neat.Population(config, seed=seed)
-    seconds = []
-    for _ in range(generations):
+
+    def step() -> float:
         start = time.perf_counter()
         population.run(evaluate, 1)
-        seconds.append(time.perf_counter() - start)
-    return np.array(seconds)
+        return time.perf_counter() - start
+
+    return step
 
 
 def main(argv=None) -> None:
@@ -106,8 +114,15 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     ms = lambda a: f"{1e3 * float(a):.1f}"
     for pop in args.pops:
+        n = min(args.neat_python_generations, args.generations - 1)
+        npy = []
         for run in ("first", "second"):
-            r = jaxneat_run(pop, args.generations, preset=args.preset)
+            step = neat_python_stepper(pop) if run == "first" and n > 0 else None
+
+            def after(generation, step=step):
+                if step is not None and generation <= n:  # neat-python's generations 1 .. n + 1, each after jaxneat's
+                    npy.append(step())
+            r = jaxneat_run(pop, args.generations, preset=args.preset, after_generation=after)
             s = r["split"]
             steady = slice(1, None)
             print(f"xor pop {pop}, {args.preset} preset, {run} run, {args.generations} generations: compiles "
@@ -119,9 +134,8 @@ def main(argv=None) -> None:
                   f"{s['total'].sum():.2f} s", flush=True)
             if run == "first":
                 first_total = s["total"]
-        if args.neat_python_generations:
-            n = args.neat_python_generations
-            npy = neat_python_run(pop, n + 1)
+        if n > 0:
+            npy = np.array(npy)
             jax_mean = first_total[1:n + 1].mean()
             print(f"  neat-python pop {pop}: median {ms(np.median(npy[1:]))} ms, mean over generations 2..{n + 1} "
                   f"{ms(npy[1:].mean())} ms; jaxneat first run, same generations, compiles included: "
