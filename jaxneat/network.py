@@ -127,7 +127,7 @@ def _listed(values, inverse, fill):
     return jnp.concatenate([values.reshape(-1), jnp.full(1, fill, values.dtype)])[inverse]
 
 
-def _ends(level, L: int, first: int = 0):
+def _ends(level, L: int, first: int):
     """(L + 1,) ``first`` + the entries before each level 0 .. L-1 of a list sorted by level (``level`` -1:
     not listed), then its end."""
     counts = jax.ops.segment_sum(jnp.ones(level.size, jnp.int32), jnp.where(level >= 0, level, L).reshape(-1),
