@@ -207,8 +207,7 @@ def _connection_slots(population: Population, active: np.ndarray):
         # A table of every (genome, id): two gathers instead of a sort and two binary searches.
         table = np.full(P * span, -1, np.int32)
         table[keys] = v_n
-        held = np.bincount(keys, minlength=P * span)
-        dup = np.flatnonzero(held > 1)
+        dup = keys[table[keys] != v_n]  # a key written twice holds one of its slots only
         find = lambda query: table[query]  # noqa: E731
     else:
         order = np.argsort(keys, kind="stable")
@@ -220,7 +219,8 @@ def _connection_slots(population: Population, active: np.ndarray):
             found = sorted_keys[pos] == query if len(sorted_keys) else np.zeros(len(query), bool)
             return np.where(found, v_n[order[pos]], -1)
     if dup.size:
-        raise ValueError(f"genome {dup[0] // span}: node id {dup[0] % span} appears in two valid node slots")
+        first = int(dup.min())
+        raise ValueError(f"genome {first // span}: node id {first % span} appears in two valid node slots")
     slots = []
     for name, node in zip(("conn_in", "conn_out"), queries):
         slot = find(a_p * span + np.clip(node, 0, span - 1))
