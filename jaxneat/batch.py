@@ -106,8 +106,11 @@ class NEATBatch:
         combined = concatenate([s.population for s in states])
         D = len(self.devices)
         shard = -(-int(offsets[-1]) // D)
-        rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
-        parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in self.local_shards]
+        if D == 1:  # one shard: the combined population itself, no padding
+            parts = [combined]
+        else:
+            rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
+            parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in self.local_shards]
         compile_part = lambda part, sizes=None: compile_networks(
             part, activations=self.activations, depth_capacity=self.depth_capacity, min_sizes=sizes)
         compiled = [compile_part(part) for part in parts]
