@@ -7,7 +7,10 @@ Both sides evolve the same (size, seed) runs on the Position-Activation set with
 side pays its own XLA compilations as a user would (the sequential side compiles per population size and
 capacity, the batched one per capacity of the combined population); the sides alternate, and the table
 gives the median over the repeats of the wall time of the evolution (dataset building excluded) and its
-split into host compile, evaluation (device call and scoring, with the XLA compilations) and reproduction.
+split into host compile, evaluation (device call and scoring; the calls that compiled apart from the steady
+ones) and reproduction. On a CPU the steady evaluation costs about the same per genome on both sides: what
+batching saves there is the XLA compiles (once per capacity instead of once per population size) and the
+per-call overhead of small populations, while host compile and reproduction stay per run.
 
     python -m experiments.bench.sweep                                  # 6 sizes x 3 seeds x 30 generations
     python -m experiments.bench.sweep --seeds 10 --generations 150 --repeats 1   # the whole table1 config
@@ -33,22 +36,32 @@ from jaxneat.batch import NEATBatch
 
 
 def measure(mode: str, dataset_path: str, sizes, seeds: int, generations: int) -> dict:
-    """Seconds of one side: {"wall_s", "compile_s", "eval_s", "reproduction_s", "final_best"}."""
+    """Seconds of one side: {"wall_s", "compile_s", "eval_s", "xla_eval_s", "reproduction_s", "final_best"};
+    "xla_eval_s" is the part of "eval_s" in the calls that traced the device function (XLA compiles: a
+    trace counter inside it), so "eval_s" minus it is the steady-state evaluation."""
     config = table1.Table1Config(sizes=tuple(sizes), seeds=seeds, generations=generations)
     task = table1.PositionActivationTask(datasets.Dataset.load(dataset_path))
     plan = table1.run_plan(config)
     neats = {size: NEAT(config.neat_config(size)) for size in config.sizes}
-    totals = {"compile_s": 0.0, "eval_s": 0.0, "reproduction_s": 0.0}
+    totals = {"compile_s": 0.0, "eval_s": 0.0, "xla_eval_s": 0.0, "reproduction_s": 0.0}
+    traces = [0]
+
+    def outputs(nets):
+        traces[0] += 1
+        return task.outputs(nets)
+
     start = time.perf_counter()
     if mode == "batched":
         batch = NEATBatch([neats[size] for size, _ in plan])
         states = batch.init([seed for _, seed in plan])
         for _ in range(generations):
-            states, _, _, timing = batch.step(states, task.outputs, task.score)
-            for key in totals:
+            traced = traces[0]
+            states, _, _, timing = batch.step(states, outputs, task.score)
+            for key in ("compile_s", "eval_s", "reproduction_s"):
                 totals[key] += timing[key]
+            totals["xla_eval_s"] += timing["eval_s"] if traces[0] > traced else 0.0
     else:
-        outputs = jax.jit(task.outputs)
+        evaluate = jax.jit(outputs)
         states = []
         for size, seed in plan:
             neat = neats[size]
@@ -57,11 +70,13 @@ def measure(mode: str, dataset_path: str, sizes, seeds: int, generations: int) -
                 begin = time.perf_counter()
                 nets = neat.networks(state)
                 compiled = time.perf_counter()
-                fitness = task.score(np.asarray(outputs(nets)))
+                traced = traces[0]
+                fitness = task.score(np.asarray(evaluate(nets)))
                 evaluated = time.perf_counter()
                 state, _ = neat.tell(state, fitness)
                 totals["compile_s"] += compiled - begin
                 totals["eval_s"] += evaluated - compiled
+                totals["xla_eval_s"] += evaluated - compiled if traces[0] > traced else 0.0
                 totals["reproduction_s"] += time.perf_counter() - evaluated
             states.append(state)
     return {"wall_s": time.perf_counter() - start, **totals,
@@ -99,16 +114,19 @@ def main(argv=None):
     print(f"\n{runs} runs ({len(sizes)} sizes x {args.seeds} seeds) x {args.generations} generations, "
           f"{sum(sizes) * args.seeds} genomes per generation; median of {args.repeats} fresh processes each; "
           f"{len(jax.devices())} {jax.devices()[0].platform} device(s); both sides end in the same states")
-    print(f"{'':12s} {'wall s':>8s} {'compile s':>10s} {'eval s':>8s} {'repro s':>8s}")
-    median = {mode: {k: float(np.median([r[k] for r in rs])) for k in ("wall_s", "compile_s", "eval_s",
-                                                                         "reproduction_s")}
-              for mode, rs in results.items()}
+    for rs in results.values():
+        for r in rs:
+            r["steady_eval_s"] = r["eval_s"] - r["xla_eval_s"]
+    keys = ("wall_s", "compile_s", "eval_s", "xla_eval_s", "steady_eval_s", "reproduction_s")
+    print(f"{'':12s} {'wall s':>8s} {'compile s':>10s} {'eval s':>8s} {'(XLA':>8s} {'steady)':>8s} {'repro s':>8s}")
+    median = {mode: {k: float(np.median([r[k] for r in rs])) for k in keys} for mode, rs in results.items()}
     for mode in ("sequential", "batched"):
-        m = median[mode]
-        print(f"{mode:12s} {m['wall_s']:8.1f} {m['compile_s']:10.1f} {m['eval_s']:8.1f} {m['reproduction_s']:8.1f}")
+        print(f"{mode:12s} " + " ".join(f"{median[mode][k]:{w}.1f}" for k, w in zip(keys, (8, 10, 8, 8, 8, 8))))
     ratio = lambda key: median["sequential"][key] / max(median["batched"][key], 1e-9)
-    print(f"{'ratio':12s} {ratio('wall_s'):7.2f}x {ratio('compile_s'):9.2f}x {ratio('eval_s'):7.2f}x "
-          f"{ratio('reproduction_s'):7.2f}x   (sequential / batched)")
+    print(f"{'ratio':12s} " + " ".join(f"{ratio(k):{w - 1}.2f}x" for k, w in zip(keys, (8, 10, 8, 8, 8, 8)))
+          + "   (sequential / batched)")
+    print("eval s: device calls and scoring; (XLA: the calls that compiled, steady: the others); host compile "
+          "and reproduction are NumPy, per run on both sides")
     return 0
 
 
