@@ -45,7 +45,7 @@ from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxneat.distributed import check_agreement, host_digest, spans_processes
-from jaxneat.genome import concatenate
+from jaxneat.genome import Population, concatenate
 from jaxneat.neat import NEAT
 from jaxneat.state import NEATState
 from jaxneat.network_build import ListSizes, Networks, compile_networks, default_depth_capacity, list_capacities
@@ -103,14 +103,16 @@ class NEATBatch:
         states = self._check_states(states)
         sizes = np.array([s.population.size for s in states])
         offsets = np.concatenate([[0], np.cumsum(sizes)])
-        combined = concatenate([s.population for s in states])
+        populations = [s.population for s in states]
         D = len(self.devices)
         shard = -(-int(offsets[-1]) // D)
-        if D == 1:  # one shard: the combined population itself, no padding
-            parts = [combined]
-        else:
-            rows = np.concatenate([np.arange(offsets[-1]), np.zeros(D * shard - offsets[-1], np.int64)])
-            parts = [combined.take(rows[d * shard:(d + 1) * shard]) for d in self.local_shards]
+        padding = D * shard - int(offsets[-1])
+        if padding:  # copies of the first genome fill the last shard
+            populations.append(populations[0].take(np.zeros(padding, np.int64)))
+        combined = concatenate(populations)
+        # Each shard a view of its rows: no copy of the combined population.
+        parts = [Population(**{name: rows[d * shard:(d + 1) * shard] for name, rows in combined.arrays().items()})
+                 for d in self.local_shards]
         compile_part = lambda part, sizes=None: compile_networks(
             part, activations=self.activations, depth_capacity=self.depth_capacity, min_sizes=sizes)
         compiled = [compile_part(part) for part in parts]
